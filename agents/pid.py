@@ -1,0 +1,101 @@
+"""PID cascade baseline: slot position PID -> tilt and thrust -> attitude PID -> allocation.
+
+The classical controller a practitioner would fly: no fault model, no observer. It tracks the
+formation slot (``references.slot_reference``) instead of the paper's (V, omega) formation law, which
+makes it a strong, independent baseline. Batched over any leading shape.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from swarm_env.params import QuadParams
+
+from .allocation import allocate, tilt_thrust_from_acceleration
+
+
+def _wrap(a):
+    return (a + np.pi) % (2.0 * np.pi) - np.pi
+
+
+@dataclass(frozen=True)
+class PIDGains:
+    """Gains of the PID cascade (ground-frame position loop, body attitude loop).
+
+    Attributes:
+        pos_kp, pos_kd, pos_ki: position loop per ground axis (x, y, z) [1/s^2, 1/s, 1/s^3].
+        att_kp, att_kd, att_ki: attitude loop (roll, pitch, yaw) [1/s^2, 1/s, 1/s^3]; torques are
+            ``J * (kp e + ki int(e) - kd w)``.
+        max_tilt_deg: limit of the roll/pitch references [deg].
+        max_horizontal_acc: limit of the commanded horizontal acceleration [m/s^2].
+        integral_limit: bound of each position integrator state [m s].
+        att_integral_limit: bound of each attitude integrator state [rad s].
+    """
+
+    pos_kp: tuple[float, float, float] = (1.5, 1.5, 6.0)
+    pos_kd: tuple[float, float, float] = (2.0, 2.0, 4.0)
+    pos_ki: tuple[float, float, float] = (0.2, 0.2, 2.0)
+    att_kp: tuple[float, float, float] = (30.0, 30.0, 8.0)
+    att_kd: tuple[float, float, float] = (8.0, 8.0, 4.0)
+    att_ki: tuple[float, float, float] = (15.0, 15.0, 4.0)
+    max_tilt_deg: float = 25.0
+    max_horizontal_acc: float = 3.0
+    integral_limit: float = 1.0
+    att_integral_limit: float = 0.5
+
+
+class PIDCascade:
+    """Batched PID cascade for quadrotors of nominal parameters ``params`` at control period ``dt`` [s]."""
+
+    def __init__(self, params: QuadParams, dt: float, gains: PIDGains | None = None) -> None:
+        self.params = params
+        self.dt = dt
+        self.gains = gains or PIDGains()
+        self.J = np.array(params.inertia)
+        self._integral: np.ndarray | None = None
+        self._att_integral: np.ndarray | None = None
+
+    def reset(self, shape: tuple[int, ...] | None = None) -> None:
+        self._integral = None if shape is None else np.zeros((*shape, 3))
+        self._att_integral = None if shape is None else np.zeros((*shape, 3))
+
+    def reset_where(self, mask) -> None:
+        mask = np.asarray(mask, dtype=bool)
+        for integ in (self._integral, self._att_integral):
+            if integ is not None:
+                integ[mask] = 0.0
+
+    def __call__(self, pos, vel, att, rates, pos_ref, vel_ref, yaw_ref, yaw_rate_ref, acc_ref=None):
+        """Motor thrust commands (..., 4) [N].
+
+        Args:
+            pos, vel: (..., 3) measured ground-frame position [m] and velocity [m/s].
+            att, rates: (..., 3) measured Euler angles [rad] and body rates [rad/s].
+            pos_ref, vel_ref: (..., 3) references; ``yaw_ref``, ``yaw_rate_ref`` (...) [rad, rad/s].
+            acc_ref: optional (..., 3) feed-forward acceleration [m/s^2].
+        """
+        g = self.gains
+        if self._integral is None or self._integral.shape != pos.shape:
+            self.reset(pos.shape[:-1])
+        e_p = pos_ref - pos
+        e_v = vel_ref - vel
+        self._integral = np.clip(self._integral + e_p * self.dt, -g.integral_limit, g.integral_limit)
+        acc = np.asarray(g.pos_kp) * e_p + np.asarray(g.pos_kd) * e_v + np.asarray(g.pos_ki) * self._integral
+        if acc_ref is not None:
+            acc = acc + acc_ref
+        horiz = np.linalg.norm(acc[..., :2], axis=-1, keepdims=True)
+        acc[..., :2] *= np.minimum(1.0, g.max_horizontal_acc / np.maximum(horiz, 1e-9))
+        thrust, phi_ref, theta_ref = tilt_thrust_from_acceleration(acc, att[..., 2], self.params,
+                                                                   np.radians(g.max_tilt_deg))  # fmt: skip
+        err = np.stack([phi_ref - att[..., 0], theta_ref - att[..., 1], _wrap(yaw_ref - att[..., 2])], axis=-1)
+        rate_ref = np.zeros_like(rates)
+        rate_ref[..., 2] = yaw_rate_ref
+        self._att_integral = np.clip(self._att_integral + err * self.dt, -g.att_integral_limit, g.att_integral_limit)
+        torques = self.J * (
+            np.asarray(g.att_kp) * err
+            + np.asarray(g.att_ki) * self._att_integral
+            - np.asarray(g.att_kd) * (rates - rate_ref)
+        )
+        return allocate(thrust, torques, self.params)

@@ -1,0 +1,125 @@
+"""Throughput benchmarks. Prints tables (and JSON lines with ``--json``); never run by the tests.
+
+    python -m baselines.bench_speed                 # every section
+    python -m baselines.bench_speed --only core     # the batched physics core
+    python -m baselines.bench_speed --only env      # the PettingZoo env
+    python -m baselines.bench_speed --only policy   # per-agent-step cost of each policy
+
+Counting follows ``../shared/peerbench`` so the figures compare with PyFlyt's and VMAS's: an
+agent-physics-step is one vehicle advanced by one physics substep; an agent-step one vehicle advanced
+by one control step. Each measurement warms up (numba compilation, caches), then runs for at least
+``--seconds`` of wall time; the median of ``--repeats`` runs is reported.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import time
+from collections.abc import Callable
+
+import numba
+import numpy as np
+
+
+def _timed(fn: Callable[[], int], seconds: float, repeats: int, warmup: float = 0.5) -> float:
+    """Median over ``repeats`` of (work units / wall second); ``fn`` does some work and returns its units."""
+    t0 = time.perf_counter()
+    while time.perf_counter() - t0 < warmup:
+        fn()
+    rates = []
+    for _ in range(repeats):
+        units = 0
+        t0 = time.perf_counter()
+        while True:
+            units += fn()
+            el = time.perf_counter() - t0
+            if el >= seconds:
+                break
+        rates.append(units / el)
+    return statistics.median(rates)
+
+
+def bench_core(seconds: float, repeats: int, emit) -> None:
+    from swarm_env import FaultSpec, SensorNoise, SimConfig, SwarmSim, Turbulence
+    from swarm_env.formation import Formation
+
+    print("\n== batched physics core: SwarmSim.step, RK4 500 Hz physics / 50 Hz control (10 substeps) ==")
+    print("   16 states/vehicle, a fault on every vehicle (the kernel's cost does not depend on onset), mean wind")
+    print("   + Dryden turbulence; 'full' adds sensor noise (15 normals/vehicle/step from per-env generators).")
+    print("   Episodes of 100 control steps with hover commands; reset time included.")
+    print(f"{'vehicles':>9} {'envs x followers':>17} {'threads':>7} {'physics: agent-physics-steps/s':>31}"
+          f" {'full: agent-physics-steps/s':>28} {'full control step':>18}")  # fmt: skip
+    cores = numba.config.NUMBA_NUM_THREADS
+    for vehicles, (E, N) in ((1, (1, 1)), (16, (4, 4)), (256, (64, 4)), (4096, (1024, 4))):
+        specs = tuple(FaultSpec(vehicle=v, motor=v % 4, kind="loss_of_effectiveness", onset_s=1.5, magnitude=0.95)
+                      for v in range(N))  # fmt: skip
+        base = SimConfig(num_followers=N, faults=specs, wind=(0.3, 0.1, 0.0), turbulence=Turbulence(sigma=0.2),
+                         formation=Formation(shape="grid", spacing=0.6))  # fmt: skip
+        for threads in sorted({1, cores}):
+            numba.set_num_threads(threads)
+            rates = {}
+            for label, cfg in (("physics", base), ("full", base.replace(sensor_noise=SensorNoise()))):
+                sim = SwarmSim(cfg, num_envs=E)
+                sim.reset(seed=0)
+                cmd = np.full((E, N, 4), sim.params.hover_thrust)
+                count = [0]
+
+                def work(sim=sim, cmd=cmd, count=count, E=E, N=N) -> int:
+                    sim.step(cmd)
+                    count[0] += 1
+                    if count[0] % 100 == 0:
+                        sim.reset()
+                    return E * N * sim.substeps
+
+                rates[label] = _timed(work, seconds, repeats)
+            step_us = E * N * 10 / rates["full"] * 1e6
+            print(f"{vehicles:>9} {f'{E} x {N}':>17} {threads:>7} {rates['physics']:>31,.0f} {rates['full']:>28,.0f}"
+                  f" {step_us:>15.1f} us")  # fmt: skip
+            emit(dict(bench="core", vehicles=vehicles, envs=E, followers=N, threads=threads,
+                      physics_agent_physics_steps_per_s=rates["physics"],
+                      full_agent_physics_steps_per_s=rates["full"], full_control_step_us=step_us))  # fmt: skip
+    numba.set_num_threads(cores)
+    # the 3-vehicle control step the env uses: 1 env, 3 followers
+    cfg = SimConfig(num_followers=3, wind=(0.3, 0.0, 0.0), turbulence=True, sensor_noise=True)
+    sim = SwarmSim(cfg, num_envs=1)
+    sim.reset(seed=0)
+    cmd = np.full((1, 3, 4), sim.params.hover_thrust)
+    n = [0]
+
+    def one() -> int:
+        sim.step(cmd)
+        n[0] += 1
+        if n[0] % 100 == 0:
+            sim.reset()
+        return 1
+
+    rate = _timed(one, seconds, repeats)
+    print(f"3-vehicle control step (1 env x 3 followers, 10 substeps, everything on): {1e6 / rate:.1f} us")
+    emit(dict(bench="core_3_vehicle_step", control_step_us=1e6 / rate))
+
+
+SECTIONS = {"core": bench_core}
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--only", choices=sorted(SECTIONS), action="append", help="run only these sections")
+    ap.add_argument("--seconds", type=float, default=2.0, help="timed wall time per measurement (s)")
+    ap.add_argument("--repeats", type=int, default=3, help="repetitions; the median is reported")
+    ap.add_argument("--json", type=str, default=None, help="append one JSON line per measurement to this file")
+    args = ap.parse_args(argv)
+
+    def emit(record: dict) -> None:
+        if args.json:
+            with open(args.json, "a") as f:
+                f.write(json.dumps(record) + "\n")
+
+    print(f"numba {numba.__version__}, {numba.config.NUMBA_NUM_THREADS} threads available")
+    for name in args.only or list(SECTIONS):
+        SECTIONS[name](args.seconds, args.repeats, emit)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,551 @@
+"""Batched leader-follower swarm simulator: :class:`SwarmSim`.
+
+One object advances ``E`` independent envs of ``N`` follower quadrotors each, arrays of shape
+``(E, N, ...)``. The PettingZoo env is a thin adapter over it with ``E = 1``; a vectorised RL adapter
+uses large ``E``; a controller reads the nominal model (:attr:`SwarmSim.params`, its mixer and
+:meth:`~swarm_env.params.QuadParams.hover_linearization`) from it.
+
+A control step of ``1 / control_hz`` seconds:
+
+1. clip the thrust commands to ``[0, F_max]`` (motor saturation);
+2. advance Dryden turbulence and intermittent fault gates (per-env step generators);
+3. integrate ``physics_hz / control_hz`` RK4 substeps of the nonlinear model (``dynamics.py``) with
+   faults evaluated per substep;
+4. move the scripted leader, deliver leader packets over lossy, delayed links, check crashes (tilt,
+   arena, collisions; ground impact and divergence are checked inside every substep), compute the true
+   formation errors (Eq. 19) and the noisy measurements.
+
+All readable arrays are views that the simulator updates in place (read-only; copy what you keep).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba as nb
+import numpy as np
+
+from . import dynamics
+from .config import SimConfig
+from .dynamics import STATUS_ARENA, STATUS_COLLISION, STATUS_NAMES, STATUS_TILT, sincos
+from .errors import ActionError, ConfigError, NotResetError
+from .faults import FAULT_KINDS, INTERMITTENT, FaultArrays, FaultProcess, sample_faults
+from .leader import leader_eval
+from .rng import RandomStreams, seed_sequences
+
+MEASUREMENT_NAMES: tuple[str, ...] = (
+    "x", "y", "z", "vx", "vy", "vz", "phi", "theta", "psi", "p", "q", "r",
+)  # fmt: skip
+"""Layout of :attr:`SwarmSim.measurements`: ground-frame position [m] and velocity [m/s] (motion
+capture), Euler angles [rad], gyro body rates [rad/s] (with bias)."""
+
+LEADER_NAMES: tuple[str, ...] = ("x", "y", "z", "vx", "vy", "vz", "psi", "speed", "omega")
+"""Layout of :attr:`SwarmSim.leader_state`: ground-frame position [m], velocity [m/s], heading [rad],
+forward speed [m/s], turn rate [rad/s]."""
+
+MESSAGE_NAMES: tuple[str, ...] = LEADER_NAMES + ("age",)
+"""Layout of :attr:`SwarmSim.leader_messages`: the leader state in the last packet the follower
+received, and that packet's age [s] (0 for a fresh, undelayed packet)."""
+
+_TURB_W = 5  # normals per vehicle for turbulence
+_SENS_W = 15  # normals per vehicle for sensor noise (12 measurement + 3 gyro bias walk)
+_PARALLEL_MIN_VEHICLES = 128
+
+
+@nb.njit(cache=True)
+def _pre_env(e, steps, control_hz, N, wind_mean, turb, gates, noise_rows, wind_out):
+    """Turbulence and intermittent gates of env ``e`` for the coming control step."""
+    turb_on, turb_x, Ad, Ld, G, turb_off = turb
+    gates_on, f_kind, f_onset, f_gate, f_poff, f_pon = gates
+    normals, npos, uniforms, upos = noise_rows
+    t = steps[e] / control_hz
+    for n in range(N):
+        b = e * N + n
+        for j in range(3):
+            wind_out[b, j] = wind_mean[j]
+        if turb_on:
+            # x+ = Ad x + Ld z, gust = G x+ (disturbances.DrydenFilter)
+            z0 = turb_off + n * 5
+            xn = np.zeros(5)
+            for i in range(5):
+                acc = 0.0
+                for j in range(5):
+                    acc += Ad[i, j] * turb_x[b, j] + Ld[i, j] * normals[e, npos[e], z0 + j]
+                xn[i] = acc
+            for i in range(5):
+                turb_x[b, i] = xn[i]
+            for i in range(3):
+                acc = 0.0
+                for j in range(5):
+                    acc += G[i, j] * xn[j]
+                wind_out[b, i] += acc
+        if gates_on:
+            for k in range(4):
+                if f_kind[b, k] == INTERMITTENT and t > f_onset[b, k]:  # active for >= 1 step at onset
+                    u = uniforms[e, upos[e], n * 4 + k]
+                    if f_gate[b, k] > 0.5:
+                        if u < f_poff[b, k]:
+                            f_gate[b, k] = 0.0
+                    elif u < f_pon[b, k]:
+                        f_gate[b, k] = 1.0
+
+
+@nb.njit(cache=True)
+def _pre_step(steps, control_hz, N, wind_mean, turb, gates, noise_rows, wind_out):
+    for e in range(steps.shape[0]):
+        _pre_env(e, steps, control_hz, N, wind_mean, turb, gates, noise_rows, wind_out)
+
+
+@nb.njit(cache=True)
+def _post_env(e, steps, control_hz, N, state, alive, status, sched, limits, formation, comm, noise, outs):
+    """Leader, links, crash checks, formation errors and measurements of env ``e`` after a step."""
+    lt0, lx0, ly0, lpsi0, lv, lom, loop_start, period, lh = sched
+    cos_tilt, arena, ceiling, dcol = limits
+    offsets, d = formation
+    stamp, drop_prob, delay_s, uniforms, upos, drop_off = comm
+    noise_on, normals, npos, sens_off, sens_std, gyro_bias = noise
+    leader_out, msg_out, ferr_out, fl_out, meas_out = outs
+    dt = 1.0 / control_hz
+    t = steps[e] / control_hz
+    lx, ly, lpsi, lV, lw = leader_eval(t, lt0, lx0, ly0, lpsi0, lv, lom, loop_start, period)
+    cl, sl = math.cos(lpsi), math.sin(lpsi)
+    leader_out[e, 0] = lx
+    leader_out[e, 1] = ly
+    leader_out[e, 2] = -lh
+    leader_out[e, 3] = lV * cl
+    leader_out[e, 4] = lV * sl
+    leader_out[e, 5] = 0.0
+    leader_out[e, 6] = lpsi
+    leader_out[e, 7] = lV
+    leader_out[e, 8] = lw
+    # attitude wrap and per-control-step crash checks
+    for n in range(N):
+        b = e * N + n
+        s = state[b]
+        s[8] = (s[8] + math.pi) % (2.0 * math.pi) - math.pi
+        if not alive[b]:
+            continue
+        sph, cph = sincos(s[6])
+        sth, cth = sincos(s[7])
+        if cph * cth < cos_tilt:
+            alive[b] = False
+            status[b] = STATUS_TILT
+        elif abs(s[0]) > arena or abs(s[1]) > arena or -s[2] > ceiling:
+            alive[b] = False
+            status[b] = STATUS_ARENA
+    # collisions among live followers and with the leader: mark first, then end them together
+    for n in range(N):
+        b = e * N + n
+        if not alive[b]:
+            continue
+        sb = state[b]
+        if (sb[0] - lx) ** 2 + (sb[1] - ly) ** 2 + (sb[2] + lh) ** 2 < dcol * dcol:
+            status[b] = STATUS_COLLISION
+        for m in range(n + 1, N):
+            c = e * N + m
+            if alive[c]:
+                sc = state[c]
+                if (sb[0] - sc[0]) ** 2 + (sb[1] - sc[1]) ** 2 + (sb[2] - sc[2]) ** 2 < dcol * dcol:
+                    status[b] = STATUS_COLLISION
+                    status[c] = STATUS_COLLISION
+    for n in range(N):
+        b = e * N + n
+        if alive[b] and status[b] == STATUS_COLLISION:
+            alive[b] = False
+    for n in range(N):
+        b = e * N + n
+        s = state[b]
+        # leader packets: the packet sent at t - delay arrives now unless dropped
+        if drop_prob <= 0.0 or uniforms[e, upos[e], drop_off + n] >= drop_prob:
+            sent = max(0.0, t - delay_s)
+            if sent > stamp[b]:
+                stamp[b] = sent
+        if stamp[b] == t:
+            for j in range(9):
+                msg_out[b, j] = leader_out[e, j]
+        else:
+            mx, my, mpsi, mV, mw = leader_eval(stamp[b], lt0, lx0, ly0, lpsi0, lv, lom, loop_start, period)
+            msg_out[b, 0] = mx
+            msg_out[b, 1] = my
+            msg_out[b, 2] = -lh
+            msg_out[b, 3] = mV * math.cos(mpsi)
+            msg_out[b, 4] = mV * math.sin(mpsi)
+            msg_out[b, 5] = 0.0
+            msg_out[b, 6] = mpsi
+            msg_out[b, 7] = mV
+            msg_out[b, 8] = mw
+        msg_out[b, 9] = t - stamp[b]
+        # true formation errors, Eq. 19 against the true leader
+        dx = s[0] - lx
+        dy = s[1] - ly
+        f = dy * sl + dx * cl + d * math.cos(s[8] - lpsi)
+        l = -dy * cl + dx * sl - d * math.sin(s[8] - lpsi)
+        fl_out[b, 0] = f
+        fl_out[b, 1] = l
+        ferr_out[b, 0] = f - offsets[n, 0]
+        ferr_out[b, 1] = l - offsets[n, 1]
+        ferr_out[b, 2] = -s[2] - lh
+        # measurements: ground-frame velocity from the body velocity
+        sph, cph = sincos(s[6])
+        sth, cth = sincos(s[7])
+        sps, cps = sincos(s[8])
+        u, v, w = s[3], s[4], s[5]
+        meas_out[b, 0] = s[0]
+        meas_out[b, 1] = s[1]
+        meas_out[b, 2] = s[2]
+        meas_out[b, 3] = cth * cps * u + (sph * sth * cps - cph * sps) * v + (cph * sth * cps + sph * sps) * w
+        meas_out[b, 4] = cth * sps * u + (sph * sth * sps + cph * cps) * v + (cph * sth * sps - sph * cps) * w
+        meas_out[b, 5] = -sth * u + sph * cth * v + cph * cth * w
+        for j in range(6, 12):
+            meas_out[b, j] = s[j]
+        if noise_on:
+            z0 = sens_off + n * 15
+            row = npos[e]
+            for j in range(3):
+                gyro_bias[b, j] += sens_std[4] * math.sqrt(dt) * normals[e, row, z0 + 12 + j]
+            for j in range(3):
+                meas_out[b, j] += sens_std[0] * normals[e, row, z0 + j]
+                meas_out[b, 3 + j] += sens_std[1] * normals[e, row, z0 + 3 + j]
+                meas_out[b, 6 + j] += sens_std[2] * normals[e, row, z0 + 6 + j]
+                meas_out[b, 9 + j] += gyro_bias[b, j] + sens_std[3] * normals[e, row, z0 + 9 + j]
+            meas_out[b, 8] = (meas_out[b, 8] + math.pi) % (2.0 * math.pi) - math.pi
+
+
+@nb.njit(cache=True)
+def _post_step(mask, steps, control_hz, N, state, alive, status, sched, limits, formation, comm, noise, outs):
+    for e in range(steps.shape[0]):
+        if mask[e]:
+            _post_env(e, steps, control_hz, N, state, alive, status, sched, limits, formation, comm, noise, outs)
+
+
+def _readonly(a: np.ndarray) -> np.ndarray:
+    v = a.view()
+    v.flags.writeable = False
+    return v
+
+
+class SwarmSim:
+    """Batched simulator of ``num_envs`` leader-follower swarms.
+
+    Args:
+        config: the :class:`~swarm_env.config.SimConfig` (defaults if None).
+        num_envs: batch size ``E``.
+        threads: numba threads for large batches (None: numba's default, all cores).
+
+    Typical use::
+
+        sim = SwarmSim(SimConfig(num_followers=3), num_envs=16)
+        sim.reset(seed=0)
+        hover = np.full((16, 3, 4), sim.params.hover_thrust)
+        for _ in range(500):
+            sim.step(hover)
+        sim.measurements.shape  # (16, 3, 12)
+
+    Readable state (views, updated in place; shapes with E envs, N followers):
+        ``state`` (E, N, 16) true state (see ``params.STATE_NAMES``); ``time`` (E,) [s];
+        ``alive`` (E, N) bool; ``status`` (E, N) int8 crash codes (``STATUS_NAMES``);
+        ``measurements`` (E, N, 12) (``MEASUREMENT_NAMES``); ``leader_state`` (E, 9) (``LEADER_NAMES``);
+        ``leader_messages`` (E, N, 10) (``MESSAGE_NAMES``); ``formation_errors`` (E, N, 3) true
+        ``(e_f, e_l, e_h)`` [m]; ``forward_lateral`` (E, N, 2) true ``(f, l)`` [m];
+        ``thrust_command`` (E, N, 4) last applied (clipped) command [N]; ``true_params`` (E, N, 9);
+        ``wind_velocity`` (E, N, 3) wind at each vehicle during the last step [m/s].
+    """
+
+    def __init__(self, config: SimConfig | None = None, num_envs: int = 1, *, threads: int | None = None) -> None:
+        if config is None:
+            config = SimConfig()
+        if not isinstance(config, SimConfig):
+            raise ConfigError(f"config must be a SimConfig, got {type(config).__name__}")
+        if not (isinstance(num_envs, (int, np.integer)) and num_envs >= 1):
+            raise ConfigError(f"num_envs must be an integer >= 1, got {num_envs!r}")
+        if threads is not None:
+            nb.set_num_threads(int(threads))
+        self.config = config
+        self.num_envs = E = int(num_envs)
+        self.num_followers = N = config.num_followers
+        self.params = config.vehicle
+        self.substeps = config.substeps
+        self.control_dt = config.control_dt
+        B = E * N
+        self._B = B
+        p = self.params
+        lim = config.limits
+        self._consts = dynamics.make_constants(
+            p, config.physics_hz, lim.ground_crash_speed, lim.rate_max, math.radians(85.0)
+        )
+        self._limits = (math.cos(math.radians(lim.tilt_max_deg)), lim.arena_half_size, lim.ceiling,
+                        lim.collision_distance)  # fmt: skip
+        self.schedule = config.leader.schedule()
+        s = self.schedule
+        self._sched = (s.t0, s.x0, s.y0, s.psi0, s.v, s.omega, s.loop_start, s.period, s.height)
+        self.desired_offsets = config.formation.desired_offsets(N)
+        self._d = float(config.formation.control_offset)
+
+        # which random features draw per step
+        self._turb_on = config.turbulence is not None
+        self._noise_on = config.sensor_noise is not None
+        faults = config.faults
+        kinds = faults.possible_kinds if isinstance(faults, FaultProcess) else {f.code for f in (faults or ())}
+        self._gates_on = INTERMITTENT in kinds
+        self._drops_on = config.comm_drop_prob > 0
+        self._turb_off = 0
+        self._sens_off = N * _TURB_W if self._turb_on else 0
+        nw = self._sens_off + (N * _SENS_W if self._noise_on else 0)
+        self._drop_off = N * 4 if self._gates_on else 0
+        uw = self._drop_off + (N if self._drops_on else 0)
+        self._streams = RandomStreams(E, nw, uw)
+
+        if self._turb_on:
+            self._dryden = config.turbulence.discretize(config.wind, self.control_dt)
+            self._Ad, self._Ld, self._G = self._dryden.Ad, self._dryden.Ld, self._dryden.gust_matrix
+        else:
+            self._dryden = None
+            self._Ad = self._Ld = np.zeros((5, 5))
+            self._G = np.zeros((3, 5))
+        sn = config.sensor_noise
+        self._sens_std = (
+            np.array([sn.position_std, sn.velocity_std, sn.attitude_std, sn.rate_std, sn.gyro_bias_walk])
+            if sn is not None
+            else np.zeros(5)
+        )
+        self._wind_mean = np.array(config.wind, dtype=float)
+
+        # per-vehicle arrays (flat B = E * N for the kernels)
+        self._state = np.zeros((B, 16))
+        self._cmd = np.zeros((B, 4))
+        self._vparams = np.tile(p.as_vector(), (B, 1))
+        self._wind = np.zeros((B, 3))
+        self._alive = np.zeros(B, dtype=np.bool_)
+        self._status = np.zeros(B, dtype=np.int8)
+        self._turb_x = np.zeros((B, 5))
+        self._gyro_bias = np.zeros((B, 3))
+        self._stamp = np.zeros(B)
+        self._meas = np.zeros((B, 12))
+        self._msg = np.zeros((B, 10))
+        self._ferr = np.zeros((B, 3))
+        self._fl = np.zeros((B, 2))
+        self._faults = FaultArrays.empty(E, N)
+        names = ("kind", "lam", "bias", "onset", "inv_ramp", "a0", "gate", "stuck", "p_off", "p_on")
+        self._fflat = {k: getattr(self._faults, k).reshape(B, 4) for k in names}
+        self._env_of = np.repeat(np.arange(E, dtype=np.int64), N)
+        self._steps = np.zeros(E, dtype=np.int64)
+        self._step_base = np.zeros(E)
+        self._leader = np.zeros((E, 9))
+        self._seeded = np.zeros(E, dtype=bool)
+        self._fault_specs: list[tuple] = [() for _ in range(E)]
+
+        shape = (E, N)
+        self.state = _readonly(self._state.reshape(*shape, 16))
+        self.alive = _readonly(self._alive.reshape(shape))
+        self.status = _readonly(self._status.reshape(shape))
+        self.measurements = _readonly(self._meas.reshape(*shape, 12))
+        self.leader_messages = _readonly(self._msg.reshape(*shape, 10))
+        self.formation_errors = _readonly(self._ferr.reshape(*shape, 3))
+        self.forward_lateral = _readonly(self._fl.reshape(*shape, 2))
+        self.thrust_command = _readonly(self._cmd.reshape(*shape, 4))
+        self.true_params = _readonly(self._vparams.reshape(*shape, dynamics.NUM_VEHICLE_PARAMS))
+        self.wind_velocity = _readonly(self._wind.reshape(*shape, 3))
+        self.leader_state = _readonly(self._leader)
+        self.steps = _readonly(self._steps)
+        self._parallel = B >= _PARALLEL_MIN_VEHICLES and nb.get_num_threads() > 1
+
+    # ------------------------------------------------------------------ reset
+    def reset(self, seed=None, env_ids=None) -> None:
+        """Start new episodes in ``env_ids`` (all envs by default); other envs are untouched.
+
+        Args:
+            seed: ``None`` continues each env's generators (fresh entropy for a never-seeded env); an
+                int ``s`` seeds the k-th listed env with ``s + k``; a sequence gives one seed per env.
+            env_ids: indices of the envs to reset.
+        """
+        ids = np.arange(self.num_envs) if env_ids is None else np.atleast_1d(np.asarray(env_ids, dtype=np.int64))
+        if ids.size and (ids.min() < 0 or ids.max() >= self.num_envs):
+            raise ValueError(f"env_ids {ids.tolist()} out of range for num_envs={self.num_envs}")
+        if seed is not None:
+            self._streams.seed(ids, seed_sequences(seed, len(ids)))
+            self._seeded[ids] = True
+        unseeded = ids[~self._seeded[ids]]
+        if unseeded.size:
+            self._streams.seed(unseeded, seed_sequences(None, len(unseeded)))
+            self._seeded[unseeded] = True
+        cfg = self.config
+        N = self.num_followers
+        p = self.params
+        nominal = p.as_vector()
+        sched = self.schedule
+        psi0 = float(sched.psi0[0])
+        start_xy = np.array([sched.x0[0], sched.y0[0]])
+        for e in ids:
+            rng = self._streams.episode[e]
+            sl = slice(e * N, (e + 1) * N)
+            # true parameters
+            if cfg.param_uncertainty is not None:
+                self._vparams[sl] = cfg.param_uncertainty.sample(nominal, rng, N)
+            else:
+                self._vparams[sl] = nominal
+            # faults
+            self._faults.clear_env(e)
+            if isinstance(cfg.faults, FaultProcess):
+                specs = sample_faults(cfg.faults, N, rng)
+            else:
+                specs = cfg.faults or ()
+            for spec in specs:
+                gain = self._vparams[e * N + spec.vehicle, 5 + spec.motor]
+                self._faults.set_fault(e, spec, self.control_dt, p.max_thrust, gain)
+            self._fault_specs[e] = tuple(specs)
+            # initial state: hovering at the formation height, facing the leader's heading
+            if cfg.formation.start_positions is not None:
+                xy = np.array(cfg.formation.start_positions, dtype=float)
+            else:
+                xy = cfg.formation.slot_positions(N, start_xy, psi0)
+            if cfg.formation.start_jitter > 0:
+                xy = xy + rng.uniform(-cfg.formation.start_jitter, cfg.formation.start_jitter, (N, 2))
+            st = self._state[sl]
+            st[:] = 0.0
+            st[:, 0:2] = xy
+            st[:, 2] = -sched.height
+            st[:, 8] = psi0
+            st[:, 12:16] = p.hover_thrust
+            self._cmd[sl] = p.hover_thrust
+            self._alive[sl] = True
+            self._status[sl] = 0
+            self._stamp[sl] = 0.0
+            if self._turb_on:
+                self._turb_x[sl] = rng.standard_normal((N, 5)) @ self._dryden.stationary_chol.T
+                self._wind[sl] = self._wind_mean + self._turb_x[sl] @ self._G.T
+            else:
+                self._wind[sl] = self._wind_mean
+            if cfg.sensor_noise is not None:
+                self._gyro_bias[sl] = rng.normal(0.0, cfg.sensor_noise.gyro_bias_std, (N, 3))
+            else:
+                self._gyro_bias[sl] = 0.0
+            self._steps[e] = 0
+        mask = np.zeros(self.num_envs, dtype=np.bool_)
+        mask[ids] = True
+        self._streams.refill()
+        self._post(mask)
+        self._streams.pos[ids] += 1
+
+    # ------------------------------------------------------------------ step
+    def step(self, thrust_cmd) -> None:
+        """Advance every env by one control step with motor thrust commands ``thrust_cmd`` [N].
+
+        Args:
+            thrust_cmd: array (E, N, 4) (or broadcastable), rear/front/left/right; clipped to
+                ``[0, F_max]``. Commands of crashed vehicles are ignored.
+        """
+        if not self._seeded.all():
+            raise NotResetError("SwarmSim.step called before reset(); call sim.reset(seed=...) first")
+        cmd = np.asarray(thrust_cmd, dtype=np.float64)
+        try:
+            cmd = np.broadcast_to(cmd, (self.num_envs, self.num_followers, 4))
+        except ValueError:
+            raise ActionError(
+                f"thrust_cmd has shape {cmd.shape}; expected ({self.num_envs}, {self.num_followers}, 4) "
+                f"(envs, followers, motors rear/front/left/right) in newtons"
+            ) from None
+        if not np.isfinite(cmd).all():
+            bad = np.argwhere(~np.isfinite(cmd))[0]
+            raise ActionError(
+                f"thrust_cmd contains a non-finite value {cmd[tuple(bad)]} at env {bad[0]}, follower {bad[1]}, "
+                f"motor {bad[2]}; pass finite thrusts in newtons"
+            )
+        np.clip(cmd.reshape(self._B, 4), 0.0, self.params.max_thrust, out=self._cmd)
+        st = self._streams
+        st.refill()
+        f = self._fflat
+        _pre_step(self._steps, self.config.control_hz, self.num_followers, self._wind_mean,
+                  (self._turb_on, self._turb_x, self._Ad, self._Ld, self._G, self._turb_off),
+                  (self._gates_on, f["kind"], f["onset"], f["gate"], f["p_off"], f["p_on"]),
+                  (st.normals, st.pos, st.uniforms, st.pos), self._wind)  # fmt: skip
+        np.multiply(self._steps, self.substeps, out=self._step_base, casting="unsafe")
+        kernel = dynamics.physics_parallel if self._parallel else dynamics.physics_serial
+        kernel(self._state, self._cmd, self._vparams, self._wind, self._env_of, self._step_base, self._alive,
+               self._status, f["lam"], f["bias"], f["onset"], f["inv_ramp"], f["a0"], f["gate"], f["stuck"],
+               self._consts, self.substeps)  # fmt: skip
+        self._steps += 1
+        self._post(np.ones(self.num_envs, dtype=np.bool_))
+        st.pos += 1
+
+    def set_state(self, state, env_ids=None) -> None:
+        """Overwrite the true state (E', N, 16) of ``env_ids`` (all envs by default), e.g. to start from
+        custom initial conditions after :meth:`reset`. Readouts are recomputed, without sensor noise
+        until the next step; the vehicles are made alive again."""
+        ids = np.arange(self.num_envs) if env_ids is None else np.atleast_1d(np.asarray(env_ids, dtype=np.int64))
+        state = np.asarray(state, dtype=float)
+        expected = (len(ids), self.num_followers, 16)
+        try:
+            state = np.broadcast_to(state, expected)
+        except ValueError:
+            raise ValueError(f"state has shape {state.shape}; expected {expected}") from None
+        if not np.isfinite(state).all():
+            raise ValueError("state contains non-finite values")
+        N = self.num_followers
+        for k, e in enumerate(ids):
+            self._state[e * N : (e + 1) * N] = state[k]
+            self._alive[e * N : (e + 1) * N] = True
+            self._status[e * N : (e + 1) * N] = 0
+        mask = np.zeros(self.num_envs, dtype=np.bool_)
+        mask[ids] = True
+        self._post(mask, noise=False)
+
+    def _post(self, mask: np.ndarray, noise: bool = True) -> None:
+        st = self._streams
+        cfg = self.config
+        _post_step(mask, self._steps, cfg.control_hz, self.num_followers, self._state, self._alive, self._status,
+                   self._sched, self._limits, (self.desired_offsets, self._d),
+                   (self._stamp, cfg.comm_drop_prob, cfg.comm_delay_steps * self.control_dt, st.uniforms, st.pos,
+                    self._drop_off),
+                   (self._noise_on and noise, st.normals, st.pos, self._sens_off, self._sens_std, self._gyro_bias),
+                   (self._leader, self._msg, self._ferr, self._fl, self._meas))  # fmt: skip
+
+    # ------------------------------------------------------------------ readouts
+    @property
+    def time(self) -> np.ndarray:
+        """(E,) simulation time of each env [s]."""
+        return self._steps / self.config.control_hz
+
+    def fault_state(self) -> dict[str, np.ndarray]:
+        """Ground truth of every motor's fault now, arrays (E, N, 4) (fresh copies).
+
+        ``effectiveness`` and ``bias`` [N] are the current ``lambda(t)``, ``b(t)`` such that the produced
+        thrust is ``max(0, lambda * gain * F + b)`` (1 and 0 when healthy or before onset); ``kind`` the
+        kind code (index into ``FAULT_KINDS``; 0 healthy); ``onset_s`` the onset time (inf if healthy);
+        ``active`` whether the fault has started.
+        """
+        fa = self._faults
+        t = self.time[:, None, None]
+        active = t >= fa.onset
+        frac = np.minimum(1.0, (t - np.where(active, fa.onset, t)) * fa.inv_ramp + fa.a0)
+        a = np.where(active, frac * fa.gate, 0.0)
+        # a stuck fault whose onset falls after the last substep is captured by the kernel at the next
+        # substep, at the thrust the motor produces now
+        pending = active & (fa.stuck > 0.5)
+        produced = self._vparams[:, 5:9].reshape(fa.lam.shape) * self._state[:, 12:16].reshape(fa.lam.shape)
+        bias = np.where(pending, produced, fa.bias)
+        return {
+            "effectiveness": 1.0 + (fa.lam - 1.0) * a,
+            "bias": bias * a,
+            "kind": fa.kind.copy(),
+            "onset_s": fa.onset.copy(),
+            "active": active & (fa.kind > 0),
+        }
+
+    def fault_specs(self, env: int = 0) -> tuple:
+        """The :class:`~swarm_env.faults.FaultSpec` of the current episode of ``env`` (drawn or scheduled)."""
+        return self._fault_specs[env]
+
+    def produced_thrust(self) -> np.ndarray:
+        """(E, N, 4) thrust each motor produces now [N]: ``max(0, lambda * gain * F + b)``."""
+        fs = self.fault_state()
+        gains = self._vparams[:, 5:9].reshape(self.num_envs, self.num_followers, 4)
+        F = self._state[:, 12:16].reshape(self.num_envs, self.num_followers, 4)
+        return np.maximum(0.0, fs["effectiveness"] * gains * F + fs["bias"])
+
+    def status_names(self) -> np.ndarray:
+        """(E, N) crash status names (``"ok"`` while alive)."""
+        return np.array(STATUS_NAMES, dtype=object)[self._status.reshape(self.num_envs, self.num_followers)]
+
+    @staticmethod
+    def kind_names(codes: np.ndarray) -> np.ndarray:
+        return np.array(FAULT_KINDS, dtype=object)[codes]

@@ -1,0 +1,44 @@
+"""Exception hierarchy of the package.
+
+One root, :class:`SwarmEnvError`, and typed subclasses that also derive from the matching builtin
+(python-control's ``ControlDimension(ValueError)`` habit), so callers can catch either the package
+error or the builtin they already expect.
+"""
+
+from __future__ import annotations
+
+
+class SwarmEnvError(Exception):
+    """Root of every error raised on purpose by ``swarm_env`` (and ``agents``)."""
+
+
+class ConfigError(SwarmEnvError, ValueError):
+    """A configuration value is invalid (wrong range, inconsistent with another field)."""
+
+
+class UnknownConfigKeyError(SwarmEnvError, TypeError):
+    """An override names a field the config does not have. The message lists the valid keys."""
+
+
+class ActionError(SwarmEnvError, ValueError):
+    """An action passed to ``step`` is malformed: missing/extra agent, wrong shape/dtype, NaN/inf."""
+
+
+class EpisodeEndedError(SwarmEnvError, RuntimeError):
+    """``step`` was called after every agent's episode had ended; call ``reset`` first."""
+
+
+class NotResetError(SwarmEnvError, RuntimeError):
+    """The environment or simulator was used before ``reset`` was called."""
+
+
+class DesignError(SwarmEnvError, ValueError):
+    """A controller/observer design precondition does not hold (rank, detectability, ...)."""
+
+
+def unknown_keys_message(kind: str, unknown: list[str] | set[str], valid: list[str] | tuple[str, ...]) -> str:
+    unknown = sorted(unknown)
+    return (
+        f"unknown {kind} key(s) {unknown}; valid keys are: {', '.join(sorted(valid))}. "
+        f"Check the spelling, or see the config dataclass docstring for each field."
+    )

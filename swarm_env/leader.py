@@ -1,0 +1,163 @@
+"""Scripted leader: a unicycle (Eq. 18) that drives a waypoint route at constant speed and height.
+
+Like the paper's ground-robot leader (Qbot2-L), it drives each leg straight at ``speed`` and turns in
+place at the waypoints at ``turn_rate`` (the paper's followers "hover in the air waiting for the
+Qbot2-L to change direction", Section 4.2). Its motion is piecewise analytic, so its state at any time
+(also at the stale time stamp of a delayed message) is exact.
+
+Paper route (Section 4): (0, 0) -> (0.75, -0.75) -> (-0.75, -0.75) -> (-0.75, 0.75) -> (0.75, 0.75), at a
+height of 0.7 m. The speed of ~0.1 m/s is inferred from the ~50 s the route takes after a 15 s take-off.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numba as nb
+import numpy as np
+
+from .errors import ConfigError
+
+PAPER_ROUTE: tuple[tuple[float, float], ...] = ((0.0, 0.0), (0.75, -0.75), (-0.75, -0.75), (-0.75, 0.75), (0.75, 0.75))
+
+
+def wrap_angle(a):
+    """Wrap angles to [-pi, pi)."""
+    return (np.asarray(a) + np.pi) % (2.0 * np.pi) - np.pi
+
+
+@dataclass(frozen=True)
+class LeaderRoute:
+    """Route of the scripted leader.
+
+    Attributes:
+        waypoints: ground-frame (x, y) waypoints [m]; the leader starts at the first one.
+        speed: driving speed along each leg [m/s].
+        turn_rate: in-place turning rate at waypoints [rad/s].
+        height: flight height ``h = -z`` [m] (the formation height).
+        start_delay_s: time [s] the leader waits at its start (the followers form up meanwhile).
+        loop: after the last waypoint, drive back to the first and repeat; otherwise stop there.
+        initial_heading: heading at start [rad]; ``None`` faces the first leg.
+    """
+
+    waypoints: tuple[tuple[float, float], ...] = PAPER_ROUTE
+    speed: float = 0.1
+    turn_rate: float = 0.5
+    height: float = 0.7
+    start_delay_s: float = 0.0
+    loop: bool = False
+    initial_heading: float | None = None
+
+    def __post_init__(self) -> None:
+        try:
+            wps = tuple((float(x), float(y)) for x, y in self.waypoints)
+        except (TypeError, ValueError):
+            raise ConfigError(f"LeaderRoute.waypoints must be (x, y) pairs, got {self.waypoints!r}") from None
+        if len(wps) < 2:
+            raise ConfigError(f"LeaderRoute.waypoints needs at least 2 waypoints, got {len(wps)}")
+        if not all(math.isfinite(c) for wp in wps for c in wp):
+            raise ConfigError(f"LeaderRoute.waypoints must be finite, got {wps}")
+        for a, b in zip(wps[:-1], wps[1:], strict=True):
+            if math.hypot(b[0] - a[0], b[1] - a[1]) < 1e-9:
+                raise ConfigError(f"LeaderRoute.waypoints has two equal consecutive waypoints {a}; remove one")
+        object.__setattr__(self, "waypoints", wps)
+        for name, lo in (("speed", 0.0), ("turn_rate", 0.0), ("height", 0.0)):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > lo):
+                raise ConfigError(f"LeaderRoute.{name} must be > {lo}, got {v!r}")
+        if not (math.isfinite(self.start_delay_s) and self.start_delay_s >= 0):
+            raise ConfigError(f"LeaderRoute.start_delay_s must be >= 0 [s], got {self.start_delay_s!r}")
+
+    def schedule(self) -> LeaderSchedule:
+        return LeaderSchedule.build(self)
+
+
+@dataclass(frozen=True)
+class LeaderSchedule:
+    """Piecewise-analytic leader motion: piece ``k`` starts at ``t0[k]`` at pose ``(x0, y0, psi0)`` and
+    moves with forward speed ``v[k]`` and turn rate ``omega[k]`` (one of them zero)."""
+
+    t0: np.ndarray
+    x0: np.ndarray
+    y0: np.ndarray
+    psi0: np.ndarray
+    v: np.ndarray
+    omega: np.ndarray
+    loop_start: float
+    period: float
+    height: float
+    duration: float
+
+    @staticmethod
+    def build(route: LeaderRoute) -> LeaderSchedule:
+        wps = list(route.waypoints)
+        x, y = wps[0]
+        first = math.atan2(wps[1][1] - y, wps[1][0] - x)
+        psi = first if route.initial_heading is None else float(route.initial_heading)
+        t = 0.0
+        rows: list[tuple[float, float, float, float, float, float]] = []
+        if route.start_delay_s > 0:
+            rows.append((t, x, y, psi, 0.0, 0.0))
+            t += route.start_delay_s
+
+        def turn_to(heading: float) -> None:
+            nonlocal t, psi
+            delta = (heading - psi + math.pi) % (2 * math.pi) - math.pi
+            if abs(delta) > 1e-12:
+                rows.append((t, x, y, psi, 0.0, math.copysign(route.turn_rate, delta)))
+                t += abs(delta) / route.turn_rate
+                psi += delta
+
+        turn_to(first)
+        loop_start = t  # a loop lap starts here, at the first waypoint facing the first leg
+        targets = wps[1:] + ([wps[0]] if route.loop else [])
+        for tx, ty in targets:
+            turn_to(math.atan2(ty - y, tx - x))
+            rows.append((t, x, y, psi, route.speed, 0.0))
+            t += math.hypot(tx - x, ty - y) / route.speed
+            x, y = tx, ty
+        if route.loop:
+            turn_to(first)
+        end = t
+        rows.append((t, x, y, psi, 0.0, 0.0))  # hold at the end (unused when looping)
+        arr = np.array(rows)
+        return LeaderSchedule(
+            t0=arr[:, 0].copy(),
+            x0=arr[:, 1].copy(),
+            y0=arr[:, 2].copy(),
+            psi0=arr[:, 3].copy(),
+            v=arr[:, 4].copy(),
+            omega=arr[:, 5].copy(),
+            loop_start=loop_start,
+            period=(end - loop_start) if route.loop else 0.0,
+            height=route.height,
+            duration=end,
+        )
+
+    def evaluate(self, t) -> dict[str, np.ndarray]:
+        """Leader state at times ``t`` (any shape): ``x, y, psi, speed, omega`` (arrays like ``t``)."""
+        t = np.asarray(t, dtype=float)
+        out = np.empty((t.size, 5))
+        for i, ti in enumerate(t.ravel()):
+            out[i] = leader_eval(ti, self.t0, self.x0, self.y0, self.psi0, self.v, self.omega, self.loop_start,
+                                 self.period)  # fmt: skip
+        return {k: out[:, j].reshape(t.shape) for j, k in enumerate(("x", "y", "psi", "speed", "omega"))}
+
+
+@nb.njit(cache=True)
+def leader_eval(t, t0, x0, y0, psi0, v, omega, loop_start, period):
+    """Leader ``(x, y, psi, speed, omega)`` at time ``t`` [s]; ``psi`` wrapped to [-pi, pi)."""
+    if period > 0.0 and t >= loop_start:
+        t = loop_start + (t - loop_start) % period
+    k = np.searchsorted(t0, t, side="right") - 1
+    if k < 0:
+        k = 0
+    dt = t - t0[k]
+    psi_start = psi0[k]
+    speed = v[k]
+    x = x0[k] + speed * math.cos(psi_start) * dt
+    y = y0[k] + speed * math.sin(psi_start) * dt
+    psi = psi_start + omega[k] * dt
+    psi = (psi + math.pi) % (2.0 * math.pi) - math.pi
+    return x, y, psi, speed, omega[k]

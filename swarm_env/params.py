@@ -1,0 +1,228 @@
+"""Vehicle parameters, motor naming, mixer and the hover linearisation.
+
+Frames follow the paper (Section 2.1): ground frame x, y horizontal and z down (towards the Earth's
+centre); body frame x forward (nose), y right, z down. Euler angles are roll ``phi``, pitch ``theta``,
+yaw ``psi`` (Z-Y-X order, Eq. 16). Height is ``h = -z``.
+
+Motors are named as in the paper's experiments (Section 4): ``u1`` rear, ``u2`` front, ``u3`` left,
+``u4`` right, in this index order everywhere (actions, thrusts, fault arrays). In the plus
+configuration the rotors sit at body positions
+
+====== ======= =============== =========================
+index  name    position (x, y) spin seen from above
+====== ======= =============== =========================
+0      rear    (-L, 0)         counter-clockwise
+1      front   (+L, 0)         counter-clockwise
+2      left    (0, -L)         clockwise
+3      right   (0, +L)         clockwise
+====== ======= =============== =========================
+
+Each rotor's thrust ``F_k`` acts along ``-z_b`` (up). The mixer maps the four thrusts to the
+collective thrust and the body torques (see ``docs/model.md``)::
+
+    T  = F1 + F2 + F3 + F4
+    Mx = L (F3 - F4)            left pushes up -> roll right (+phi)
+    My = L (F2 - F1)            front pushes up -> nose up (+theta)
+    Mz = k_q (F1 + F2 - F3 - F4)  reaction torque of the CCW pair -> nose right (+psi)
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import ConfigError
+
+MOTOR_NAMES: tuple[str, str, str, str] = ("rear", "front", "left", "right")
+"""Motor names in index order (the paper's u1..u4)."""
+
+STATE_NAMES: tuple[str, ...] = (
+    "x", "y", "z",            # ground-frame position [m] (z down)
+    "u", "v", "w",            # body-frame velocity [m/s] (Eq. 5, 11)
+    "phi", "theta", "psi",    # Euler angles [rad] (Eq. 16)
+    "p", "q", "r",            # body rates [rad/s] (Eq. 6, 15)
+    "F1", "F2", "F3", "F4",   # motor thrust states [N] (rear, front, left, right), before faults
+)  # fmt: skip
+"""Per-vehicle state vector layout of the simulator (16 entries)."""
+
+STATE_DIM = len(STATE_NAMES)
+STATE_INDEX = {name: i for i, name in enumerate(STATE_NAMES)}
+
+
+def motor_index(motor: int | str) -> int:
+    """Index 0..3 of a motor given by index or by name (``"rear"``, ``"front"``, ``"left"``, ``"right"``,
+    or the paper's ``"u1"``..``"u4"``)."""
+    if isinstance(motor, str):
+        key = motor.lower()
+        if key in MOTOR_NAMES:
+            return MOTOR_NAMES.index(key)
+        if key in ("u1", "u2", "u3", "u4"):
+            return int(key[1]) - 1
+        raise ConfigError(
+            f"unknown motor name {motor!r}; use one of {MOTOR_NAMES} or 'u1'..'u4' (u1 rear, u2 front, "
+            f"u3 left, u4 right)"
+        )
+    if isinstance(motor, (int, np.integer)) and 0 <= int(motor) < 4:
+        return int(motor)
+    raise ConfigError(f"motor index {motor!r} out of range; use 0..3 (rear, front, left, right) or a name")
+
+
+@dataclass(frozen=True)
+class QuadParams:
+    """Physical parameters of one quadrotor (SI units). Defaults: Quanser Qball-X4-like.
+
+    Attributes:
+        mass: total mass ``m`` [kg].
+        inertia: principal moments ``(Jx, Jy, Jz)`` [kg m^2].
+        inertia_xz: product of inertia ``Ixz`` [kg m^2] (kept by Eq. 15; 0 for a symmetric airframe).
+        arm_length: rotor distance from the centre ``L`` [m].
+        max_thrust: thrust of one motor at full command ``F_max`` [N] (Qball-X4: 120 N x 0.05 PWM span).
+        motor_bandwidth: first-order motor lag ``omega_m`` [rad/s]: ``dF/dt = omega_m (F_cmd - F)``.
+        yaw_coefficient: rotor drag torque per newton of thrust ``k_q`` [m].
+        drag_linear: body-axis linear drag ``(k_u, k_v, k_w)`` on the air-relative velocity [N s/m].
+        drag_angular: body-axis rotational drag ``(k_p, k_q, k_r)`` [N m s/rad].
+        gravity: gravitational acceleration ``g`` [m/s^2].
+    """
+
+    mass: float = 1.4
+    inertia: tuple[float, float, float] = (0.03, 0.03, 0.04)
+    inertia_xz: float = 0.0
+    arm_length: float = 0.2
+    max_thrust: float = 6.0
+    motor_bandwidth: float = 15.0
+    yaw_coefficient: float = 0.033
+    drag_linear: tuple[float, float, float] = (0.25, 0.25, 0.25)
+    drag_angular: tuple[float, float, float] = (2e-3, 2e-3, 2e-3)
+    gravity: float = 9.81
+
+    def __post_init__(self) -> None:
+        for name in ("mass", "arm_length", "max_thrust", "motor_bandwidth", "yaw_coefficient", "gravity"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise ConfigError(f"QuadParams.{name} must be a positive finite number, got {value!r}")
+        for name, n in (("inertia", 3), ("drag_linear", 3), ("drag_angular", 3)):
+            value = getattr(self, name)
+            try:
+                arr = tuple(float(v) for v in value)
+            except TypeError:
+                raise ConfigError(f"QuadParams.{name} must be a sequence of {n} numbers, got {value!r}") from None
+            if len(arr) != n or not all(math.isfinite(v) for v in arr):
+                raise ConfigError(f"QuadParams.{name} must be {n} finite numbers, got {value!r}")
+            object.__setattr__(self, name, arr)
+        if min(self.inertia) <= 0:
+            raise ConfigError(f"QuadParams.inertia must be positive, got {self.inertia}")
+        if min(self.drag_linear) < 0 or min(self.drag_angular) < 0:
+            raise ConfigError(f"QuadParams drag coefficients must be >= 0, got {self.drag_linear}, {self.drag_angular}")
+        jx, _, jz = self.inertia
+        if jx * jz - self.inertia_xz**2 <= 0:
+            raise ConfigError(
+                f"inertia tensor is not positive definite: Jx*Jz - Ixz^2 = {jx * jz - self.inertia_xz**2:g} "
+                f"<= 0; reduce |inertia_xz| (got {self.inertia_xz})"
+            )
+        if self.hover_thrust >= self.max_thrust:
+            raise ConfigError(
+                f"the vehicle cannot hover: hover thrust per motor m*g/4 = {self.hover_thrust:.3f} N >= "
+                f"max_thrust = {self.max_thrust} N; raise max_thrust or lower mass"
+            )
+
+    def replace(self, **changes) -> QuadParams:
+        return dataclasses.replace(self, **changes)
+
+    @property
+    def hover_thrust(self) -> float:
+        """Thrust per motor at hover, ``m g / 4`` [N]."""
+        return self.mass * self.gravity / 4.0
+
+    @property
+    def weight(self) -> float:
+        return self.mass * self.gravity
+
+    def mixer(self) -> np.ndarray:
+        """Mixer matrix ``M`` (4, 4): ``[T, Mx, My, Mz] = M @ [F1, F2, F3, F4]`` (rear, front, left, right)."""
+        L, kq = self.arm_length, self.yaw_coefficient
+        return np.array(
+            [
+                [1.0, 1.0, 1.0, 1.0],
+                [0.0, 0.0, L, -L],
+                [-L, L, 0.0, 0.0],
+                [kq, kq, -kq, -kq],
+            ]
+        )
+
+    def mixer_inverse(self) -> np.ndarray:
+        """Inverse mixer (4, 4): motor thrusts [N] from ``[T, Mx, My, Mz]`` (closed form of ``inv(M)``)."""
+        L, kq = self.arm_length, self.yaw_coefficient
+        a, b, c = 0.25, 0.5 / L, 0.25 / kq
+        return np.array(
+            [
+                [a, 0.0, -b, c],
+                [a, 0.0, b, c],
+                [a, b, 0.0, -c],
+                [a, -b, 0.0, -c],
+            ]
+        )
+
+    def inertia_matrix(self) -> np.ndarray:
+        """Body inertia tensor (3, 3) [kg m^2] with the Eq. 13 sign convention for ``Ixz``."""
+        jx, jy, jz = self.inertia
+        jxz = self.inertia_xz
+        return np.array([[jx, 0.0, -jxz], [0.0, jy, 0.0], [-jxz, 0.0, jz]])
+
+    def as_vector(self) -> np.ndarray:
+        """Per-vehicle true-parameter vector used by the kernel: ``[m, Jx, Jy, Jz, Ixz, g1..g4]``
+        with motor gains ``g = 1``."""
+        return np.array([self.mass, *self.inertia, self.inertia_xz, 1.0, 1.0, 1.0, 1.0])
+
+    def hover_linearization(self, yaw: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+        """Continuous-time linearisation of the 16-state model about hover at yaw ``psi0``.
+
+        The operating point is ``phi = theta = 0``, zero velocity and rates, every motor at
+        ``m g / 4``, no wind, nominal parameters. State order is :data:`STATE_NAMES`, the input is the
+        thrust command ``F_cmd`` [N] of the four motors.
+
+        Returns:
+            ``(A, B)`` with ``A`` of shape (16, 16) and ``B`` of shape (16, 4) such that
+            ``d(dx)/dt = A dx + B du``.
+        """
+        m, g = self.mass, self.gravity
+        jx, jy, jz = self.inertia
+        jxz = self.inertia_xz
+        gam = jx * jz - jxz**2
+        ku, kv, kw = self.drag_linear
+        kp, kqd, kr = self.drag_angular
+        wm = self.motor_bandwidth
+        A = np.zeros((16, 16))
+        c, s = math.cos(yaw), math.sin(yaw)
+        # position kinematics: d(x,y,z)/dt = R(psi0) [u, v, w]
+        A[0:3, 3:6] = [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]
+        # Eq. 11 at hover: du = -g theta - ku/m u, dv = g phi - kv/m v, dw = -sum(F)/m - kw/m w
+        A[3, 7] = -g
+        A[3, 3] = -ku / m
+        A[4, 6] = g
+        A[4, 4] = -kv / m
+        A[5, 5] = -kw / m
+        A[5, 12:16] = -1.0 / m
+        # Eq. 16 at hover: Euler rates equal body rates
+        A[6, 9] = A[7, 10] = A[8, 11] = 1.0
+        # Eq. 15 at hover (gyroscopic terms vanish): [dp, dr] = Jinv [Mx - kp p, Mz - kr r]
+        mix = self.mixer()
+        mx, my, mz = mix[1], mix[2], mix[3]
+        A[9, 12:16] = (jz * mx + jxz * mz) / gam
+        A[11, 12:16] = (jxz * mx + jx * mz) / gam
+        A[10, 12:16] = my / jy
+        A[9, 9] = -jz * kp / gam
+        A[9, 11] = -jxz * kr / gam
+        A[11, 9] = -jxz * kp / gam
+        A[11, 11] = -jx * kr / gam
+        A[10, 10] = -kqd / jy
+        # motor lag
+        A[12:16, 12:16] = -wm * np.eye(4)
+        B = np.zeros((16, 4))
+        B[12:16, :] = wm * np.eye(4)
+        return A, B
+
+
+DEFAULT_PARAMS = QuadParams()

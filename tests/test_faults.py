@@ -1,0 +1,228 @@
+"""Actuator fault models, fault schedules and the stochastic fault process."""
+
+from __future__ import annotations
+
+from collections import Counter
+
+import numpy as np
+import pytest
+
+from swarm_env import ConfigError, FaultProcess, FaultSpec, QuadParams, SimConfig, SwarmSim
+from swarm_env.faults import FAULT_KINDS, reference_effect, sample_faults
+
+P = QuadParams()
+HOVER = P.hover_thrust
+
+
+def run(faults, steps, cmd_fn=None, physics_hz=500.0, control_hz=50.0, seed=0):
+    """Single follower under thrust commands ``cmd_fn(k)`` (hover by default); yields per step."""
+    cfg = SimConfig(num_followers=1, faults=faults, physics_hz=physics_hz, control_hz=control_hz)
+    sim = SwarmSim(cfg, num_envs=1)
+    sim.reset(seed=seed)
+    for k in range(steps):
+        cmd = np.full((1, 1, 4), HOVER) if cmd_fn is None else cmd_fn(k)
+        sim.step(cmd)
+        yield k, sim
+
+
+SPECS = {
+    "loss_of_effectiveness": dict(magnitude=0.7),
+    "over_effectiveness": dict(magnitude=1.05),
+    "bias": dict(magnitude=-0.8),
+    "stuck": dict(),
+    "float": dict(),
+    "hard_over": dict(),
+    "intermittent": dict(magnitude=0.4, mean_active_s=0.05, mean_inactive_s=0.05),
+    "incipient": dict(magnitude=0.5, ramp_s=0.4),
+}
+
+
+@pytest.mark.parametrize("kind", list(SPECS))
+def test_fault_changes_thrust_exactly_as_specified_from_onset_and_not_before(kind):
+    onset = 0.1  # a substep boundary: 1 substep per control step, so each step is one RK4 substep
+    spec = FaultSpec(vehicle=0, motor="rear", kind=kind, onset_s=onset, **SPECS[kind])
+    # a slowly varying command so stuck/hard-over/float are distinguishable from a scaled thrust
+    cmd_fn = lambda k: np.full((1, 1, 4), HOVER * (1.0 + 0.05 * np.sin(0.1 * k)))  # noqa: E731
+    healthy = [s.state.copy() for _, s in run(None, 200, cmd_fn, physics_hz=500, control_hz=500)]
+    stuck_value = None
+    saw_gate = set()
+    for k, sim in run((spec,), 200, cmd_fn, physics_hz=500, control_hz=500):
+        t_end = (k + 1) / 500  # time after this step
+        t_start = k / 500  # the single substep of this step was integrated with the fault at t_start
+        fs = sim.fault_state()
+        lam, b = fs["effectiveness"][0, 0], fs["bias"][0, 0]
+        F = sim.state[0, 0, 12:]
+        produced = sim.produced_thrust()[0, 0]
+        if t_start < onset - 1e-12:
+            # not yet integrated with the fault: identical to the healthy run, bit for bit
+            np.testing.assert_array_equal(sim.state, healthy[k])
+        elif k == 51:
+            assert not np.array_equal(sim.state, healthy[k]) or kind == "intermittent"
+        if t_end < onset - 1e-12:
+            assert lam[0] == 1.0 and b[0] == 0.0
+            assert not fs["active"][0, 0, 0]
+            continue
+        assert fs["active"][0, 0, 0] and fs["kind"][0, 0, 0] == FAULT_KINDS.index(kind)
+        assert fs["onset_s"][0, 0, 0] == onset
+        # healthy motors untouched
+        np.testing.assert_array_equal(lam[1:], 1.0)
+        np.testing.assert_array_equal(b[1:], 0.0)
+        if kind == "stuck" and stuck_value is None:
+            stuck_value = produced[0]  # F at onset (the first active instant)
+        gate = 1.0
+        if kind == "intermittent":
+            gate = float(lam[0] < 1.0)
+            saw_gate.add(gate)
+        expected = reference_effect(spec, t_end, F[0], gate=gate, stuck_value=stuck_value, max_thrust=P.max_thrust)
+        assert produced[0] == pytest.approx(expected, rel=1e-12, abs=1e-12)
+        assert produced[1:] == pytest.approx(F[1:], rel=1e-15)
+    if kind == "intermittent":
+        assert saw_gate == {0.0, 1.0}, "the Markov gate must switch both ways in 0.3 s with 50 ms dwell times"
+    if kind == "stuck":
+        assert stuck_value == pytest.approx(healthy[49][0, 0, 12], rel=1e-12)  # frozen at its onset thrust
+
+
+def test_onset_between_substeps_takes_effect_at_the_next_substep():
+    onset = 0.1003  # between the substeps at 0.1002 and 0.1004 s
+    spec = FaultSpec(vehicle=0, motor=1, kind="float", onset_s=onset)
+    healthy = [s.state.copy() for _, s in run(None, 6, physics_hz=5000, control_hz=5000)]
+    for k, sim in run((spec,), 6, physics_hz=5000, control_hz=5000):
+        t_start = k / 5000
+        if t_start < onset:
+            np.testing.assert_array_equal(sim.state, healthy[k])
+        else:
+            assert not np.array_equal(sim.state, healthy[k])
+
+
+def test_incipient_ramp_is_linear_and_saturates():
+    spec = FaultSpec(vehicle=0, motor="left", kind="incipient", onset_s=0.2, magnitude=0.6, ramp_s=1.0)
+    for k, sim in run((spec,), 100):
+        t = (k + 1) / 50
+        lam = sim.fault_state()["effectiveness"][0, 0, 2]
+        expected = 1.0 if t < 0.2 else 1.0 + (0.6 - 1.0) * min(1.0, (t - 0.2) / 1.0)
+        assert lam == pytest.approx(expected, abs=1e-12)
+
+
+def test_intermittent_gate_duty_cycle_matches_dwell_times():
+    spec = FaultSpec(vehicle=0, motor=0, kind="intermittent", onset_s=0.0, magnitude=0.5, mean_active_s=0.3,
+                     mean_inactive_s=0.9)  # fmt: skip
+    sim = SwarmSim(SimConfig(num_followers=1, faults=(spec,)), num_envs=32)
+    sim.reset(seed=3)
+    start = sim.state.copy()
+    active = []
+    for _ in range(3000):  # 60 s x 32 envs
+        sim.set_state(start)  # hold the vehicles; only the gate process matters
+        sim.step(np.full((32, 1, 4), HOVER))
+        active.append(sim.fault_state()["effectiveness"][:, 0, 0] < 1.0)
+    active = np.array(active)  # (T, E)
+    # the gate is a discrete Markov chain at 50 Hz: geometric dwell times of mean dt / p
+    p_off, p_on = 1 - np.exp(-0.02 / 0.3), 1 - np.exp(-0.02 / 0.9)
+    assert active.mean() == pytest.approx((1 / p_off) / (1 / p_off + 1 / p_on), abs=0.015)
+    switches = np.count_nonzero(np.diff(active.astype(int), axis=0))
+    mean_cycle = 2 * active.size / 50 / switches
+    assert mean_cycle == pytest.approx(0.02 / p_off + 0.02 / p_on, rel=0.06)
+
+
+def test_paper_dual_fault_schedule():
+    specs = (
+        FaultSpec(vehicle=0, motor="rear", kind="loss_of_effectiveness", onset_s=35.0, magnitude=0.9),
+        FaultSpec(vehicle=0, motor="right", kind="over_effectiveness", onset_s=49.0, magnitude=1.05),
+    )
+    cfg = SimConfig(num_followers=2, faults=specs)
+    sim = SwarmSim(cfg, num_envs=1)
+    sim.reset(seed=0)
+    expect = {34.98: [1, 1, 1, 1], 35.0: [0.9, 1, 1, 1], 48.98: [0.9, 1, 1, 1], 49.0: [0.9, 1, 1, 1.05]}
+    hover = np.full((1, 2, 4), HOVER)
+    seen = 0
+    # the vehicles would drift open loop: freeze them in place, only the fault clock matters here
+    start = sim.state.copy()
+    for k in range(1, 2452):
+        sim.set_state(start)
+        sim.step(hover)
+        t = round(k / 50, 10)
+        if t in expect:
+            np.testing.assert_allclose(sim.fault_state()["effectiveness"][0, 0], expect[t])
+            np.testing.assert_array_equal(sim.fault_state()["effectiveness"][0, 1], 1.0)
+            seen += 1
+    assert seen == 4
+    assert [s.kind for s in sim.fault_specs(0)] == ["loss_of_effectiveness", "over_effectiveness"]
+
+
+def test_fault_process_honours_its_ranges_and_weights():
+    proc = FaultProcess(
+        vehicle_fault_prob=0.6,
+        motors_per_vehicle=(1, 2),
+        kinds=(("loss_of_effectiveness", 2.0), ("bias", 1.0), ("incipient", 1.0), ("intermittent", 0.0)),
+        onset_s=(3.0, 7.0),
+        loss_of_effectiveness=(0.6, 0.7),
+        bias=(-0.2, 0.3),
+        incipient_final=(0.4, 0.5),
+        incipient_ramp_s=(1.0, 2.0),
+    )
+    rng = np.random.default_rng(0)
+    kinds = Counter()
+    faulty, total = 0, 0
+    for _ in range(2000):
+        specs = sample_faults(proc, 4, rng)
+        total += 4
+        by_vehicle = Counter(s.vehicle for s in specs)
+        faulty += len(by_vehicle)
+        assert all(1 <= c <= 2 for c in by_vehicle.values())
+        assert len({(s.vehicle, s.motor) for s in specs}) == len(specs)
+        for s in specs:
+            kinds[s.kind] += 1
+            assert 3.0 <= s.onset_s <= 7.0
+            if s.kind == "loss_of_effectiveness":
+                assert 0.6 <= s.magnitude <= 0.7
+            elif s.kind == "bias":
+                assert -0.2 <= s.magnitude <= 0.3
+            elif s.kind == "incipient":
+                assert 0.4 <= s.magnitude <= 0.5 and 1.0 <= s.ramp_s <= 2.0
+            else:
+                raise AssertionError(f"kind {s.kind} has weight 0 or is not listed")
+    assert faulty / total == pytest.approx(0.6, abs=0.02)
+    n = sum(kinds.values())
+    assert kinds["loss_of_effectiveness"] / n == pytest.approx(0.5, abs=0.03)
+    assert kinds["bias"] / n == pytest.approx(0.25, abs=0.03)
+
+
+def test_fault_process_cap_and_reproducibility_through_the_simulator():
+    proc = FaultProcess(vehicle_fault_prob=1.0, max_faulty_vehicles=2, motors_per_vehicle=(1, 3))
+    cfg = SimConfig(num_followers=5, faults=proc)
+    a, b = SwarmSim(cfg, num_envs=3), SwarmSim(cfg, num_envs=3)
+    a.reset(seed=42)
+    b.reset(seed=42)
+    for e in range(3):
+        assert a.fault_specs(e) == b.fault_specs(e)
+        assert len({s.vehicle for s in a.fault_specs(e)}) == 2
+    assert a.fault_specs(0) != a.fault_specs(1)
+    np.testing.assert_array_equal(a.fault_state()["onset_s"], b.fault_state()["onset_s"])
+    a.reset(seed=43)
+    assert a.fault_specs(0) == b.fault_specs(1)  # env 0 with seed 43 is env 1 of a batch seeded 42
+    b.reset()  # no seed: continues the generators, so a new draw
+    assert b.fault_specs(0) != a.fault_specs(2) or b.fault_specs(1) != a.fault_specs(2)
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        (dict(kind="loss_of_effectiveness", magnitude=1.2), r"magnitude 1.2 is invalid .* need 0 < magnitude < 1"),
+        (dict(kind="over_effectiveness", magnitude=0.9), r"need magnitude > 1"),
+        (dict(kind="stuck", magnitude=0.5), r"takes no magnitude"),
+        (dict(kind="incipient", magnitude=0.5), r"needs ramp_s > 0"),
+        (dict(kind="melted", magnitude=0.5), r"unknown fault kind 'melted'; valid kinds are loss_of_effectiveness"),
+        (dict(kind="bias"), r"needs a finite magnitude"),
+    ],
+)
+def test_fault_spec_validation_names_the_problem(kwargs, match):
+    with pytest.raises(ConfigError, match=match):
+        FaultSpec(vehicle=0, motor="rear", onset_s=1.0, **kwargs)
+
+
+def test_schedule_validation_against_the_swarm():
+    with pytest.raises(ConfigError, match=r"names vehicle 3 but there are only 2 followers"):
+        SimConfig(num_followers=2, faults=(FaultSpec(3, "rear", "float", 1.0),))
+    with pytest.raises(ConfigError, match=r"more than one fault"):
+        SimConfig(faults=(FaultSpec(0, 0, "float", 1.0), FaultSpec(0, "u1", "stuck", 2.0)))
+    with pytest.raises(ConfigError, match=r"unknown motor name 'top'"):
+        FaultSpec(0, "top", "float", 1.0)
