@@ -14,6 +14,8 @@ import numpy as np
 from swarm_env.params import QuadParams
 
 from .allocation import allocate, tilt_thrust_from_acceleration
+from .base import Policy, leader_message, split_observation
+from .references import slot_reference
 
 
 def _wrap(a):
@@ -99,3 +101,33 @@ class PIDCascade:
             - np.asarray(g.att_kd) * (rates - rate_ref)
         )
         return allocate(thrust, torques, self.params)
+
+
+class PIDPolicy(Policy):
+    """``agents.make("pid", env, gains=PIDGains(...))``: the PID cascade tracking each agent's slot.
+
+    Per agent: slot reference from the last leader message (extrapolated by its age), position PID ->
+    tilt and thrust -> attitude PID -> saturation-aware allocation. No fault knowledge.
+    """
+
+    name = "pid"
+
+    def __init__(self, env, gains: PIDGains | None = None, **params) -> None:
+        self._gains = gains or PIDGains()
+        super().__init__(env, **params)
+
+    def _reset_state(self) -> None:
+        self.cascade = PIDCascade(self.params, self.dt, self._gains)
+        self.cascade.reset((len(self.agents),))
+
+    def _act(self, idx, obs, infos, names):
+        o = split_observation(obs)
+        pos_ref, vel_ref, yaw_ref, rate_ref = slot_reference(leader_message(o), o["slot"], self.d)
+        c = self.cascade
+        # run the cascade on the present agents' slice of the per-agent integrators
+        integ, att_integ = c._integral, c._att_integral
+        c._integral, c._att_integral = integ[idx], att_integ[idx]
+        thrust = c(o["position"], o["velocity"], o["attitude"], o["rates"], pos_ref, vel_ref, yaw_ref, rate_ref)
+        integ[idx], att_integ[idx] = c._integral, c._att_integral
+        c._integral, c._att_integral = integ, att_integ
+        return thrust

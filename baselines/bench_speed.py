@@ -100,7 +100,36 @@ def bench_core(seconds: float, repeats: int, emit) -> None:
     emit(dict(bench="core_3_vehicle_step", control_step_us=1e6 / rate))
 
 
-SECTIONS = {"core": bench_core}
+def bench_env(seconds: float, repeats: int, emit) -> None:
+    import swarm_env
+
+    print("\n== PettingZoo ParallelEnv: swarm_env.parallel_env('random_faults'), uniform random actions ==")
+    print("   50 Hz control / 500 Hz physics, faults, turbulence, sensor noise, parameter uncertainty; actions drawn")
+    print("   with a numpy Generator as in ../shared/peerbench; the env is reset when no agent is left (included)")
+    print(f"{'followers':>9} {'env-steps/s':>12} {'agent-steps/s':>14} {'us/env-step':>12}")
+    for n in (2, 16):
+        env = swarm_env.parallel_env("random_faults", num_followers=n)
+        env.reset(seed=0)
+        rng = np.random.default_rng(0)
+        agent_steps = [0]
+
+        def work(env=env, rng=rng, agent_steps=agent_steps) -> int:
+            if not env.agents:
+                env.reset()
+            u = rng.uniform(-1.0, 1.0, (len(env.agents), 4)).astype(np.float32)
+            agent_steps[0] += len(env.agents)
+            env.step(dict(zip(env.agents, u, strict=True)))
+            return 1
+
+        agent_steps[0] = 0
+        t0 = time.perf_counter()
+        rate = _timed(work, seconds, repeats)
+        per_step = agent_steps[0] / max(1, rate * (time.perf_counter() - t0))  # live agents per env-step
+        print(f"{n:>9} {rate:>12,.0f} {rate * per_step:>14,.0f} {1e6 / rate:>12.1f}")
+        emit(dict(bench="env", followers=n, env_steps_per_s=rate, agent_steps_per_s=rate * per_step))
+
+
+SECTIONS = {"core": bench_core, "env": bench_env}
 
 
 def main(argv: list[str] | None = None) -> None:

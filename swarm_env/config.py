@@ -161,6 +161,17 @@ class SimConfig:
                         f"bias fault of {spec.magnitude} N on vehicle {spec.vehicle} exceeds F_max = "
                         f"{self.vehicle.max_thrust} N"
                     )
+        arena = self.limits.arena_half_size
+        for x, y in self.leader.waypoints:
+            if abs(x) >= arena or abs(y) >= arena:
+                raise ConfigError(
+                    f"leader waypoint ({x}, {y}) is outside the arena |x|, |y| < {arena} m; enlarge "
+                    f"limits.arena_half_size or shrink the route"
+                )
+        if self.leader.height >= self.limits.ceiling:
+            raise ConfigError(
+                f"leader.height {self.leader.height} m is not below limits.ceiling {self.limits.ceiling} m"
+            )
         self.formation.desired_offsets(n)  # validates explicit offsets against num_followers
         sp = self.formation.start_positions
         if sp is not None and len(sp) != n:

@@ -218,6 +218,25 @@ def _post_step(mask, steps, control_hz, N, state, alive, status, sched, limits, 
             _post_env(e, steps, control_hz, N, state, alive, status, sched, limits, formation, comm, noise, outs)
 
 
+@nb.njit(cache=True)
+def _fault_now(steps, control_hz, N, lam_t, bias_t, onset, inv_ramp, a0, gate, stuck, vparams, state, lam_out,
+               bias_out):  # fmt: skip
+    """Current ``(lambda, b)`` of every motor (flat (B, 4) arrays); see ``SwarmSim.fault_state``."""
+    for b in range(lam_t.shape[0]):
+        t = steps[b // N] / control_hz
+        for k in range(4):
+            a = 0.0
+            bt = bias_t[b, k]
+            if t >= onset[b, k]:
+                a = min(1.0, (t - onset[b, k]) * inv_ramp[b, k] + a0[b, k]) * gate[b, k]
+                if stuck[b, k] > 0.5:
+                    # onset after the last substep: the kernel captures the thrust at the next substep, which
+                    # is the thrust the motor produces now
+                    bt = vparams[b, 5 + k] * state[b, 12 + k]
+            lam_out[b, k] = 1.0 + (lam_t[b, k] - 1.0) * a
+            bias_out[b, k] = bt * a
+
+
 def _readonly(a: np.ndarray) -> np.ndarray:
     v = a.view()
     v.flags.writeable = False
@@ -325,8 +344,6 @@ class SwarmSim:
         self._ferr = np.zeros((B, 3))
         self._fl = np.zeros((B, 2))
         self._faults = FaultArrays.empty(E, N)
-        names = ("kind", "lam", "bias", "onset", "inv_ramp", "a0", "gate", "stuck", "p_off", "p_on")
-        self._fflat = {k: getattr(self._faults, k).reshape(B, 4) for k in names}
         self._env_of = np.repeat(np.arange(E, dtype=np.int64), N)
         self._steps = np.zeros(E, dtype=np.int64)
         self._step_base = np.zeros(E)
@@ -334,7 +351,15 @@ class SwarmSim:
         self._seeded = np.zeros(E, dtype=bool)
         self._fault_specs: list[tuple] = [() for _ in range(E)]
 
-        shape = (E, N)
+        self._make_views()
+        self._parallel = B >= _PARALLEL_MIN_VEHICLES and nb.get_num_threads() > 1
+
+    _VIEWS = ("state", "alive", "status", "measurements", "leader_messages", "formation_errors", "forward_lateral",
+              "thrust_command", "true_params", "wind_velocity", "leader_state", "steps", "_fflat")  # fmt: skip
+
+    def _make_views(self) -> None:
+        """(Re)create the public read-only views and the flat fault views on the owned arrays."""
+        shape = (self.num_envs, self.num_followers)
         self.state = _readonly(self._state.reshape(*shape, 16))
         self.alive = _readonly(self._alive.reshape(shape))
         self.status = _readonly(self._status.reshape(shape))
@@ -347,7 +372,16 @@ class SwarmSim:
         self.wind_velocity = _readonly(self._wind.reshape(*shape, 3))
         self.leader_state = _readonly(self._leader)
         self.steps = _readonly(self._steps)
-        self._parallel = B >= _PARALLEL_MIN_VEHICLES and nb.get_num_threads() > 1
+        names = ("kind", "lam", "bias", "onset", "inv_ramp", "a0", "gate", "stuck", "p_off", "p_on")
+        self._fflat = {k: getattr(self._faults, k).reshape(self._B, 4) for k in names}
+
+    def __getstate__(self):
+        # views would unpickle as independent copies: drop them and rebuild them on load
+        return {k: v for k, v in self.__dict__.items() if k not in self._VIEWS}
+
+    def __setstate__(self, state) -> None:
+        self.__dict__.update(state)
+        self._make_views()
 
     # ------------------------------------------------------------------ reset
     def reset(self, seed=None, env_ids=None) -> None:
@@ -438,7 +472,8 @@ class SwarmSim:
             raise NotResetError("SwarmSim.step called before reset(); call sim.reset(seed=...) first")
         cmd = np.asarray(thrust_cmd, dtype=np.float64)
         try:
-            cmd = np.broadcast_to(cmd, (self.num_envs, self.num_followers, 4))
+            if cmd.shape != (self.num_envs, self.num_followers, 4):
+                cmd = np.broadcast_to(cmd, (self.num_envs, self.num_followers, 4))
         except ValueError:
             raise ActionError(
                 f"thrust_cmd has shape {cmd.shape}; expected ({self.num_envs}, {self.num_followers}, 4) "
@@ -514,21 +549,18 @@ class SwarmSim:
         ``active`` whether the fault has started.
         """
         fa = self._faults
-        t = self.time[:, None, None]
-        active = t >= fa.onset
-        frac = np.minimum(1.0, (t - np.where(active, fa.onset, t)) * fa.inv_ramp + fa.a0)
-        a = np.where(active, frac * fa.gate, 0.0)
-        # a stuck fault whose onset falls after the last substep is captured by the kernel at the next
-        # substep, at the thrust the motor produces now
-        pending = active & (fa.stuck > 0.5)
-        produced = self._vparams[:, 5:9].reshape(fa.lam.shape) * self._state[:, 12:16].reshape(fa.lam.shape)
-        bias = np.where(pending, produced, fa.bias)
+        f = self._fflat
+        lam = np.empty((self._B, 4))
+        bias = np.empty((self._B, 4))
+        _fault_now(self._steps, self.config.control_hz, self.num_followers, f["lam"], f["bias"], f["onset"],
+                   f["inv_ramp"], f["a0"], f["gate"], f["stuck"], self._vparams, self._state, lam, bias)  # fmt: skip
+        shape = fa.lam.shape
         return {
-            "effectiveness": 1.0 + (fa.lam - 1.0) * a,
-            "bias": bias * a,
+            "effectiveness": lam.reshape(shape),
+            "bias": bias.reshape(shape),
             "kind": fa.kind.copy(),
             "onset_s": fa.onset.copy(),
-            "active": active & (fa.kind > 0),
+            "active": ((self._steps / self.config.control_hz)[:, None, None] >= fa.onset) & (fa.kind > 0),
         }
 
     def fault_specs(self, env: int = 0) -> tuple:

@@ -1,0 +1,498 @@
+"""PettingZoo ParallelEnv over the batched simulator: ``swarm_env.parallel_env()``.
+
+## Description
+
+A leader-follower formation of quadrotors (paper Section 2). The leader is scripted; the agents
+``uav_0 .. uav_{n-1}`` are the follower quadrotors. Each agent commands its four motors and must hold
+its formation slot ``(f*, l*)`` in the leader's frame (Eq. 19) at the leader's height while its motors
+may fail mid-flight (scenario-dependent: the paper's experiments, stochastic faults, wind, lossy
+links, large swarms). A thin adapter over :class:`~swarm_env.core.SwarmSim` with one env; no physics
+is written here.
+
+## Action space
+
+``action_mode="motors"`` (default): ``Box(-1, 1, (4,), float32)`` per agent, motors in the paper's
+order (rear, front, left, right). ``a`` maps affinely to the thrust command ``F_cmd = (a + 1) / 2 * F_max``
+(``a = -1``: motor off, ``a = 1``: ``F_max``; hover is ``a = 2 m g / (4 F_max) - 1 = 0.144`` for the
+default vehicle). Out-of-range values are clipped to [-1, 1].
+
+``action_mode="residual"``: the same box, the action is a correction ``a * residual_scale * F_max``
+added to the reference ``smo_ftc`` policy's thrust command (computed inside the env), then clipped to
+``[0, F_max]``. An all-zero action flies the reference policy.
+
+## Observation space
+
+``Box(-inf, inf, (30,), float32)`` (38 with ``oracle_observations=True``). The layout is available
+programmatically as :data:`OBS_LAYOUT` (name -> slice) and :data:`OBS_NAMES`; ``docs/env.md`` has the
+full table. Typical ranges are those of a flying vehicle near its slot.
+
+===== ================================= ====== =====================================================
+index name                              unit   meaning
+===== ================================= ====== =====================================================
+0-2   x, y, z                           m      measured position, ground frame (z down; height -z)
+3-5   vx, vy, vz                        m/s    measured velocity, ground frame
+6-8   phi, theta, psi                   rad    measured Euler angles
+9-11  p, q, r                           rad/s  measured body rates (gyro, with bias)
+12-14 e_f, e_l, e_h                     m      formation errors from the measured state and the
+                                               last received leader message (Eq. 19), height error
+15-17 leader_x, leader_y, leader_z      m      leader position in the last received message
+18-19 leader_vx, leader_vy              m/s    leader velocity in that message
+20    leader_psi                        rad    leader heading in that message
+21    leader_omega                      rad/s  leader turn rate in that message
+22    leader_speed                      m/s    leader forward speed in that message
+23    leader_age                        s      age of that message (link delay and drops)
+24-27 cmd_rear .. cmd_right             1      previous applied thrust command, normalised like
+                                               the motors action (-1 off, +1 F_max)
+28-29 slot_f, slot_l                    m      this agent's desired offsets (f*, l*)
+30-33 oracle_lambda_rear .. _right      1      (oracle only) true effectiveness of each motor
+34-37 oracle_bias_rear .. _right        N      (oracle only) true bias of each motor
+===== ================================= ====== =====================================================
+
+## Rewards
+
+Per agent, from the true state (weights in ``reward_weights``, :class:`~swarm_env.scenarios.RewardWeights`)::
+
+    r = alive - formation ||(e_f, e_l)|| - height |e_h| - tilt (phi^2 + theta^2)
+        - effort mean(((F_cmd - F_hover)/F_max)^2) - effort_rate mean(((F_cmd - F_cmd,prev)/F_max)^2)
+
+and ``- crash`` (``- collision`` for a collision) on the step an agent crashes.
+
+## Starting state
+
+Hovering at the leader's height, facing the leader's heading, at the scenario's start positions (or
+the formation slots with optional jitter); motors at the nominal hover thrust. Faults, parameter
+uncertainty and start jitter are drawn per episode from the reset seed.
+
+## Episode end
+
+``terminations[agent]``: the agent crashed (ground impact, tilt limit / loss of control, arena exit,
+collision); ``infos[agent]["status"]`` says which. ``truncations[agent]``: ``episode_seconds`` (or
+``max_cycles`` steps) reached. Finished agents leave ``env.agents``.
+
+## Arguments
+
+``swarm_env.parallel_env(scenario="random_faults", render_mode=None, **overrides)``: ``overrides`` are
+fields of :class:`~swarm_env.scenarios.ScenarioConfig`; ``swarm_env.scenarios()`` lists the scenarios.
+
+## Version history
+
+* v0: initial release.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+
+import gymnasium
+import numba as nb
+import numpy as np
+from pettingzoo import ParallelEnv
+from pettingzoo.utils.conversions import parallel_to_aec_wrapper
+from pettingzoo.utils.wrappers import OrderEnforcingWrapper
+
+from .core import SwarmSim
+from .dynamics import STATUS_COLLISION, STATUS_NAMES
+from .errors import ActionError, ConfigError, EpisodeEndedError, NotResetError
+from .faults import FAULT_KINDS
+from .params import MOTOR_NAMES
+from .scenarios import ScenarioConfig, make_scenario
+
+_BASE_NAMES = (
+    "x", "y", "z", "vx", "vy", "vz", "phi", "theta", "psi", "p", "q", "r",
+    "e_f", "e_l", "e_h",
+    "leader_x", "leader_y", "leader_z", "leader_vx", "leader_vy", "leader_psi", "leader_omega", "leader_speed",
+    "leader_age",
+    *(f"cmd_{m}" for m in MOTOR_NAMES),
+    "slot_f", "slot_l",
+)  # fmt: skip
+_ORACLE_NAMES = (*(f"oracle_lambda_{m}" for m in MOTOR_NAMES), *(f"oracle_bias_{m}" for m in MOTOR_NAMES))
+
+OBS_NAMES: tuple[str, ...] = _BASE_NAMES
+"""Names of the observation entries (without the oracle block), in order."""
+
+OBS_LAYOUT: dict[str, slice] = {
+    "position": slice(0, 3),
+    "velocity": slice(3, 6),
+    "attitude": slice(6, 9),
+    "rates": slice(9, 12),
+    "formation_error": slice(12, 15),
+    "leader_position": slice(15, 18),
+    "leader_velocity": slice(18, 20),
+    "leader_heading": slice(20, 21),
+    "leader_turn_rate": slice(21, 22),
+    "leader_speed": slice(22, 23),
+    "leader_age": slice(23, 24),
+    "prev_command": slice(24, 28),
+    "slot": slice(28, 30),
+    "oracle_effectiveness": slice(30, 34),
+    "oracle_bias": slice(34, 38),
+}
+"""Named slices of the observation vector (the ``oracle_*`` ones only with ``oracle_observations``)."""
+
+OBS_DIM = len(_BASE_NAMES)
+_TRAIL = 1500  # rendered trail length [control steps]
+
+
+def obs_names(oracle: bool = False) -> tuple[str, ...]:
+    return _BASE_NAMES + (_ORACLE_NAMES if oracle else ())
+
+
+@nb.njit(cache=True)
+def _observe(meas, msg, offsets, d, prev_cmd_norm, oracle, lam, bias, out):
+    """Fill ``out`` (N, D) float32 with each agent's observation (layout in the module docstring)."""
+    for n in range(meas.shape[0]):
+        o = out[n]
+        for j in range(12):
+            o[j] = meas[n, j]
+        # Eq. 19 from the measured state and the received leader message
+        dx = meas[n, 0] - msg[n, 0]
+        dy = meas[n, 1] - msg[n, 1]
+        cl, sl = np.cos(msg[n, 6]), np.sin(msg[n, 6])
+        dpsi = meas[n, 8] - msg[n, 6]
+        o[12] = dy * sl + dx * cl + d * np.cos(dpsi) - offsets[n, 0]
+        o[13] = -dy * cl + dx * sl - d * np.sin(dpsi) - offsets[n, 1]
+        o[14] = msg[n, 2] - meas[n, 2]
+        o[15] = msg[n, 0]
+        o[16] = msg[n, 1]
+        o[17] = msg[n, 2]
+        o[18] = msg[n, 3]
+        o[19] = msg[n, 4]
+        o[20] = msg[n, 6]
+        o[21] = msg[n, 8]
+        o[22] = msg[n, 7]
+        o[23] = msg[n, 9]
+        for k in range(4):
+            o[24 + k] = prev_cmd_norm[n, k]
+        o[28] = offsets[n, 0]
+        o[29] = offsets[n, 1]
+        if oracle:
+            for k in range(4):
+                o[30 + k] = lam[n, k]
+                o[34 + k] = bias[n, k]
+
+
+@nb.njit(cache=True)
+def _rewards(ferr, state, cmd, prev_cmd, hover, fmax, w, crashed_now, status, out):
+    """Per-agent reward (see ``RewardWeights``); ``w`` = [alive, formation, height, tilt, effort, effort_rate,
+    crash, collision]."""
+    for n in range(ferr.shape[0]):
+        r = w[0] - w[1] * np.sqrt(ferr[n, 0] ** 2 + ferr[n, 1] ** 2) - w[2] * abs(ferr[n, 2])
+        r -= w[3] * (state[n, 6] ** 2 + state[n, 7] ** 2)
+        eff = 0.0
+        rate = 0.0
+        for k in range(4):
+            eff += ((cmd[n, k] - hover) / fmax) ** 2
+            rate += ((cmd[n, k] - prev_cmd[n, k]) / fmax) ** 2
+        r -= w[4] * eff / 4.0 + w[5] * rate / 4.0
+        if crashed_now[n]:
+            r -= w[7] if status[n] == STATUS_COLLISION else w[6]
+        out[n] = r
+
+
+class SwarmParallelEnv(ParallelEnv):
+    __doc__ = __doc__
+
+    metadata = {
+        "name": "swarm_ftc_v0",
+        "render_modes": ["human", "rgb_array"],
+        "render_fps": 50,
+        "is_parallelizable": True,
+    }
+
+    def __init__(self, config: ScenarioConfig, render_mode: str | None = None) -> None:
+        if not isinstance(config, ScenarioConfig):
+            raise ConfigError(f"config must be a ScenarioConfig, got {type(config).__name__}")
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ConfigError(
+                f"render_mode {render_mode!r} is not supported; use one of {self.metadata['render_modes']} or None"
+            )
+        self.config = config
+        self.render_mode = render_mode
+        self.metadata = dict(self.metadata, render_fps=int(round(config.control_hz)))
+        self.sim = SwarmSim(config, num_envs=1)
+        self.params = self.sim.params
+        n = config.num_followers
+        self.possible_agents = [f"uav_{i}" for i in range(n)]
+        self.agent_name_mapping = {a: i for i, a in enumerate(self.possible_agents)}
+        self.agents: list[str] = []
+        self.obs_dim = OBS_DIM + (8 if config.oracle_observations else 0)
+        self.obs_names = obs_names(config.oracle_observations)
+        # one space object per agent, returned as is (PettingZoo checks identity; seeding is per agent)
+        self._obs_spaces = {
+            a: gymnasium.spaces.Box(-np.inf, np.inf, (self.obs_dim,), np.float32) for a in self.possible_agents
+        }
+        self._act_spaces = {a: gymnasium.spaces.Box(-1.0, 1.0, (4,), np.float32) for a in self.possible_agents}
+        self.state_space = gymnasium.spaces.Box(-np.inf, np.inf, (16 * n + 9,), np.float32)
+        self._episode_steps = config.episode_steps
+        self._fmax = self.params.max_thrust
+        self._hover = self.params.hover_thrust
+        terms = ("alive", "formation", "height", "tilt", "effort", "effort_rate", "crash", "collision")
+        self._w = np.array([getattr(config.reward_weights, k) for k in terms])
+        self._cmd = np.zeros((1, n, 4))
+        self._prev_cmd = np.zeros((n, 4))
+        self._obs = np.zeros((n, self.obs_dim), dtype=np.float32)
+        self._rew = np.zeros(n)
+        self._live = np.zeros(n, dtype=bool)
+        self._t = 0
+        self._live_idx_for = None
+        self._live_idx = np.zeros(0, dtype=np.int64)
+        self._has_reset = False
+        self._residual = None
+        self._renderer = None
+        self._trails: list[deque] = []
+        self._leader_trail: deque = deque(maxlen=_TRAIL)
+
+    # ----------------------------------------------------------------- spaces
+    def observation_space(self, agent: str) -> gymnasium.spaces.Box:
+        try:
+            return self._obs_spaces[agent]
+        except KeyError:
+            raise KeyError(f"unknown agent {agent!r}; the agents are {self.possible_agents}") from None
+
+    def action_space(self, agent: str) -> gymnasium.spaces.Box:
+        try:
+            return self._act_spaces[agent]
+        except KeyError:
+            raise KeyError(f"unknown agent {agent!r}; the agents are {self.possible_agents}") from None
+
+    @property
+    def num_followers(self) -> int:
+        return self.config.num_followers
+
+    # ----------------------------------------------------------------- reset / step
+    def reset(self, seed: int | None = None, options: dict | None = None):
+        self.sim.reset(seed=seed)
+        if seed is not None:
+            for i, agent in enumerate(self.possible_agents):
+                self.action_space(agent).seed(seed + i)
+                self.observation_space(agent).seed(seed + i)
+        self.agents = list(self.possible_agents)
+        self._has_reset = True
+        self._live[:] = True
+        self._t = 0
+        self._prev_cmd[:] = self._hover
+        self._cmd[0] = self._hover
+        fault = self.sim.fault_state()
+        self._kinds = [[FAULT_KINDS[c] for c in row] for row in fault["kind"][0]]
+        self._onsets = fault["onset_s"][0]
+        if self.config.action_mode == "residual":
+            self._reset_residual(seed)
+        if self.render_mode is not None:
+            self._trails = [deque(maxlen=_TRAIL) for _ in self.possible_agents]
+            self._leader_trail.clear()
+            self._record_trails()
+        return self._observations(fault), self._infos(fault)
+
+    def step(self, actions: dict):
+        if not self.agents:
+            if not self._has_reset:
+                raise NotResetError("step() called before reset(); call env.reset(seed=...) first")
+            raise EpisodeEndedError(
+                "step() called after the episode ended (every agent is terminated or truncated); call "
+                "env.reset() to start a new episode"
+            )
+        cmd = self._commands(actions)
+        self._prev_cmd[:] = self._cmd[0]
+        self._cmd[0] = cmd
+        self.sim.step(self._cmd)
+        self._t += 1
+        alive = self.sim.alive[0]
+        crashed_now = self._live & ~alive
+        status = self.sim.status[0]
+        _rewards(self.sim.formation_errors[0], self.sim.state[0], self._cmd[0], self._prev_cmd, self._hover,
+                 self._fmax, self._w, crashed_now, status, self._rew)  # fmt: skip
+        truncate = self._t >= self._episode_steps
+        fault = self.sim.fault_state()
+        obs = self._observations(fault)
+        infos = self._infos(fault)
+        rewards, terms, truncs = {}, {}, {}
+        for agent in self.agents:
+            i = self.agent_name_mapping[agent]
+            rewards[agent] = float(self._rew[i])
+            terms[agent] = bool(crashed_now[i])
+            truncs[agent] = truncate and not crashed_now[i]
+        self._live &= alive
+        self.agents = [a for a in self.agents if not (terms[a] or truncs[a])]
+        if self.render_mode is not None:
+            self._record_trails()
+            if self.render_mode == "human":
+                self.render()
+        return obs, rewards, terms, truncs, infos
+
+    def _commands(self, actions: dict) -> np.ndarray:
+        """Validate the actions of the live agents and turn them into thrust commands (N, 4) [N]."""
+        if not isinstance(actions, dict):
+            raise ActionError(
+                f"actions must be a dict {{agent: action}} for the live agents {self.agents}, got "
+                f"{type(actions).__name__}"
+            )
+        if len(actions) != len(self.agents) or any(a not in actions for a in self.agents):
+            missing = [a for a in self.agents if a not in actions]
+            extra = [a for a in actions if a not in self.agents]
+            parts = []
+            if missing:
+                parts.append(f"missing actions for live agent(s) {missing}")
+            for a in extra:
+                if a in self.agent_name_mapping:
+                    parts.append(f"agent {a!r} has already terminated or been truncated and must not act")
+                else:
+                    parts.append(f"unknown agent {a!r}")
+            raise ActionError("; ".join(parts) + f"; pass exactly one action per agent in env.agents = {self.agents}")
+        live = self.agents
+        raw = np.empty((len(live), 4))
+        for k, agent in enumerate(live):
+            arr = np.asarray(actions[agent])
+            if arr.dtype.kind not in "fiu":
+                raise ActionError(
+                    f"action of {agent!r} has dtype {arr.dtype}; expected a real number array of shape (4,) "
+                    f"(float32 like env.action_space({agent!r}))"
+                )
+            if arr.shape != (4,):
+                raise ActionError(
+                    f"action of {agent!r} has shape {arr.shape}; expected (4,) motor commands (rear, front, left, "
+                    f"right) in [-1, 1]"
+                )
+            raw[k] = arr
+        if not np.isfinite(raw).all():
+            k = int(np.flatnonzero(~np.isfinite(raw).all(axis=1))[0])
+            raise ActionError(
+                f"action of {live[k]!r} contains a non-finite value {np.asarray(actions[live[k]]).tolist()}; pass "
+                f"finite motor commands in [-1, 1]"
+            )
+        np.clip(raw, -1.0, 1.0, out=raw)
+        idx = self._live_index()
+        cmd = np.full((self.num_followers, 4), self._hover)
+        if self.config.action_mode == "residual":
+            base = self._residual_base()
+            cmd[idx] = np.clip(base[idx] + raw * (self.config.residual_scale * self._fmax), 0.0, self._fmax)
+        else:
+            cmd[idx] = (raw + 1.0) * (0.5 * self._fmax)
+        return cmd
+
+    def _live_index(self) -> np.ndarray:
+        if self._live_idx_for is not self.agents:
+            self._live_idx = np.array([self.agent_name_mapping[a] for a in self.agents], dtype=np.int64)
+            self._live_idx_for = self.agents
+        return self._live_idx
+
+    def _observations(self, fault: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        lam, bias = fault["effectiveness"][0], fault["bias"][0]
+        prev_norm = self._cmd[0] * (2.0 / self._fmax) - 1.0
+        _observe(self.sim.measurements[0], self.sim.leader_messages[0], self.sim.desired_offsets,
+                 self.config.formation.control_offset, prev_norm, self.config.oracle_observations, lam, bias,
+                 self._obs)  # fmt: skip
+        return {a: self._obs[self.agent_name_mapping[a]].copy() for a in self.agents}
+
+    def _infos(self, fault: dict[str, np.ndarray]) -> dict[str, dict]:
+        t = float(self.sim.time[0])
+        lam, bias = fault["effectiveness"][0], fault["bias"][0]
+        state, ferr, status = self.sim.state[0], self.sim.formation_errors[0], self.sim.status[0]
+        infos = {}
+        for agent in self.agents:
+            i = self.agent_name_mapping[agent]
+            infos[agent] = {
+                "fault": {
+                    "effectiveness": lam[i].copy(),
+                    "bias": bias[i].copy(),
+                    "kind": list(self._kinds[i]),
+                    "onset_s": self._onsets[i].copy(),
+                },
+                "state": state[i].copy(),
+                "formation_error": ferr[i].copy(),
+                "thrust_command": self._cmd[0, i].copy(),
+                "status": STATUS_NAMES[status[i]],
+                "time_s": t,
+            }
+        return infos
+
+    def state(self) -> np.ndarray:
+        """Global true state (16 N + 9,) float32: every follower's state, then the leader's
+        ``LEADER_NAMES`` (for centralised training)."""
+        return np.concatenate([self.sim.state[0].ravel(), self.sim.leader_state[0]]).astype(np.float32)
+
+    # ----------------------------------------------------------------- residual mode
+    def _reset_residual(self, seed) -> None:
+        if self._residual is None:
+            # The one place the env composes a policy: residual RL needs the reference controller's command.
+            from agents import make as make_policy  # noqa: PLC0415 (swarm_env does not import agents elsewhere)
+
+            self._residual = make_policy("smo_ftc", self)
+        self._residual.reset(seed=seed)
+        self._residual_obs = None
+
+    def _residual_base(self) -> np.ndarray:
+        obs = {a: self._obs[self.agent_name_mapping[a]] for a in self.agents}
+        act = self._residual.act(obs)
+        base = np.full((self.num_followers, 4), self._hover)
+        for a, v in act.items():
+            base[self.agent_name_mapping[a]] = (np.clip(v, -1.0, 1.0) + 1.0) * (0.5 * self._fmax)
+        return base
+
+    # ----------------------------------------------------------------- rendering
+    def _record_trails(self) -> None:
+        s = self.sim.state[0]
+        for i, trail in enumerate(self._trails):
+            trail.append(s[i, :2].copy())
+        self._leader_trail.append(self.sim.leader_state[0, :2].copy())
+
+    def render(self):
+        if self.render_mode is None:
+            gymnasium.logger.warn("render() called without a render_mode; pass render_mode='rgb_array' or 'human'")
+            return None
+        if self._renderer is None:
+            from .render import FormationRenderer
+
+            self._renderer = FormationRenderer(self.config.limits.arena_half_size, self.config.leader.height)
+        s = self.sim.state[0]
+        faulty = self.sim.fault_state()["active"][0].any(axis=1)
+        crashed = ~self.sim.alive[0]
+        trails = [np.array(t) if len(t) else np.zeros((0, 2)) for t in self._trails] or [
+            np.zeros((0, 2)) for _ in self.possible_agents
+        ]
+        image = self._renderer.frame(
+            float(self.sim.time[0]),
+            self.sim.leader_state[0, :2],
+            np.array(self._leader_trail) if self._leader_trail else np.zeros((0, 2)),
+            s[:, :2],
+            trails,
+            -s[:, 2],
+            faulty,
+            crashed,
+            float(self.sim.leader_state[0, 6]),
+        )
+        if self.render_mode == "rgb_array":
+            return image
+        self._renderer.show(image, self.metadata["render_fps"])
+        return None
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+    def __getstate__(self):
+        state = self.__dict__.copy()
+        state["_renderer"] = None  # matplotlib figures are recreated on demand
+        return state
+
+
+def parallel_env(scenario: str | ScenarioConfig = "random_faults", render_mode: str | None = None, **overrides):
+    """The environment as a PettingZoo ParallelEnv.
+
+    Args:
+        scenario: a scenario name (``swarm_env.scenarios()``) or a :class:`ScenarioConfig`.
+        render_mode: None, ``"rgb_array"`` or ``"human"``.
+        **overrides: fields of :class:`ScenarioConfig` to replace (unknown keys raise
+            :class:`~swarm_env.errors.UnknownConfigKeyError` listing the valid keys).
+    """
+    return SwarmParallelEnv(make_scenario(scenario, **overrides), render_mode=render_mode)
+
+
+def raw_env(scenario: str | ScenarioConfig = "random_faults", render_mode: str | None = None, **overrides):
+    """The environment as an AEC env (PettingZoo's parallel-to-AEC conversion, no wrappers)."""
+    return parallel_to_aec_wrapper(parallel_env(scenario, render_mode=render_mode, **overrides))
+
+
+def env(scenario: str | ScenarioConfig = "random_faults", render_mode: str | None = None, **overrides):
+    """The environment as an AEC env with PettingZoo's order-enforcing wrapper."""
+    return OrderEnforcingWrapper(raw_env(scenario, render_mode=render_mode, **overrides))

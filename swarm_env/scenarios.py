@@ -1,0 +1,216 @@
+"""Scenario configs of the environment: :class:`ScenarioConfig` and the named scenarios.
+
+A scenario is data, a frozen :class:`ScenarioConfig` (the simulator's :class:`~swarm_env.config.SimConfig`
+plus the episode, action and reward settings). ``swarm_env.parallel_env(scenario, **overrides)`` starts
+from a named scenario and replaces fields; an unknown field raises
+:class:`~swarm_env.errors.UnknownConfigKeyError` listing the valid ones.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, fields
+
+from .config import Limits, SimConfig, replace_checked
+from .disturbances import ParamUncertainty, SensorNoise, Turbulence
+from .errors import ConfigError, UnknownConfigKeyError
+from .faults import FaultProcess, FaultSpec
+from .formation import Formation
+from .leader import PAPER_ROUTE, LeaderRoute
+
+ACTION_MODES = ("motors", "residual")
+
+
+@dataclass(frozen=True)
+class RewardWeights:
+    """Weights of the per-agent reward terms (all computed from the true state).
+
+    ``r = alive - formation * ||(e_f, e_l)|| - height * |e_h| - tilt * (phi^2 + theta^2)
+    - effort * mean(((F_cmd - F_hover) / F_max)^2) - effort_rate * mean(((F_cmd - F_cmd,prev) / F_max)^2)``,
+    and on the step an agent crashes ``- crash`` (``- collision`` instead when it collided).
+
+    Units: formation and height per metre, tilt per rad^2, effort terms per squared fraction of F_max.
+    """
+
+    alive: float = 1.0
+    formation: float = 1.0
+    height: float = 2.0
+    tilt: float = 0.5
+    effort: float = 0.1
+    effort_rate: float = 0.5
+    crash: float = 50.0
+    collision: float = 50.0
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v)):
+                raise ConfigError(f"RewardWeights.{f.name} must be a finite number, got {v!r}")
+
+
+@dataclass(frozen=True)
+class ScenarioConfig(SimConfig):
+    """Everything that defines an episode of the environment (a :class:`SimConfig` plus the fields below).
+
+    Attributes:
+        episode_seconds: episode length [s]; agents are truncated when it is reached.
+        max_cycles: PettingZoo's episode length in control steps; overrides ``episode_seconds`` when set.
+        action_mode: ``"motors"`` (normalised motor thrusts) or ``"residual"`` (a bounded correction on top
+            of the reference ``smo_ftc`` policy's command, for residual RL).
+        residual_scale: half-range of the residual correction as a fraction of ``F_max``.
+        reward_weights: :class:`RewardWeights`.
+        oracle_observations: append the true fault state (effectiveness and bias of each motor) to the
+            observation. Privileged: for upper-bound experiments only.
+    """
+
+    episode_seconds: float = 30.0
+    max_cycles: int | None = None
+    action_mode: str = "motors"
+    residual_scale: float = 0.2
+    reward_weights: RewardWeights = field(default_factory=RewardWeights)
+    oracle_observations: bool = False
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if not (isinstance(self.episode_seconds, (int, float)) and self.episode_seconds > 0):
+            raise ConfigError(f"episode_seconds must be > 0 [s], got {self.episode_seconds!r}")
+        if self.max_cycles is not None and not (isinstance(self.max_cycles, int) and self.max_cycles >= 1):
+            raise ConfigError(f"max_cycles must be None or an integer >= 1 [control steps], got {self.max_cycles!r}")
+        if self.action_mode not in ACTION_MODES:
+            raise ConfigError(f"action_mode {self.action_mode!r} is unknown; valid modes are {', '.join(ACTION_MODES)}")
+        if not (0 < self.residual_scale <= 1):
+            raise ConfigError(f"residual_scale must be in (0, 1] (fraction of F_max), got {self.residual_scale!r}")
+        if isinstance(self.reward_weights, dict):
+            object.__setattr__(self, "reward_weights", RewardWeights(**self.reward_weights))
+        if not isinstance(self.reward_weights, RewardWeights):
+            raise ConfigError(f"reward_weights must be a RewardWeights or a dict, got {self.reward_weights!r}")
+
+    @property
+    def episode_steps(self) -> int:
+        """Episode length in control steps."""
+        if self.max_cycles is not None:
+            return self.max_cycles
+        return max(1, int(round(self.episode_seconds * self.control_hz)))
+
+    def replace(self, **changes) -> ScenarioConfig:
+        return replace_checked(self, changes)
+
+
+# The paper's experiments (Section 4): 2 followers, the leader's square route at 0.7 m, the first 15 s
+# for forming up (the paper's take-off), faults on the quadrotor follower (uav_0, the Qball-X4).
+_PAPER_LEADER = LeaderRoute(waypoints=PAPER_ROUTE, speed=0.1, turn_rate=0.5, height=0.7, start_delay_s=15.0)
+PAPER_REAR_FAULT = FaultSpec(vehicle=0, motor="rear", kind="loss_of_effectiveness", onset_s=35.0, magnitude=0.9)
+PAPER_RIGHT_FAULT = FaultSpec(vehicle=0, motor="right", kind="over_effectiveness", onset_s=49.0, magnitude=1.05)
+
+_LOOP = LeaderRoute(waypoints=PAPER_ROUTE, speed=0.2, turn_rate=0.8, height=0.7, loop=True)
+_SLOTS = Formation(shape="vee", spacing=0.5, control_offset=0.2, start_jitter=0.15)
+
+
+def _scaled_route(scale: float) -> tuple[tuple[float, float], ...]:
+    return tuple((scale * x, scale * y) for x, y in PAPER_ROUTE)
+
+
+SCENARIOS: dict[str, ScenarioConfig] = {
+    "nominal": ScenarioConfig(
+        leader=_LOOP, formation=_SLOTS, sensor_noise=SensorNoise(), episode_seconds=30.0,
+    ),
+    "paper_single_fault": ScenarioConfig(
+        leader=_PAPER_LEADER,
+        formation=Formation(offsets=((-0.3, -0.25), (-0.3, 0.25)), start_positions=((0.8, 0.45), (0.1, 1.0))),
+        faults=(PAPER_REAR_FAULT,),
+        sensor_noise=SensorNoise(),
+        episode_seconds=90.0,
+    ),
+    "paper_dual_fault": ScenarioConfig(
+        leader=_PAPER_LEADER,
+        formation=Formation(offsets=((-0.3, 0.25), (-0.3, -0.25)), start_positions=((-0.4, 0.0), (-0.5, 0.7))),
+        faults=(PAPER_REAR_FAULT, PAPER_RIGHT_FAULT),
+        sensor_noise=SensorNoise(),
+        episode_seconds=90.0,
+    ),
+    "random_faults": ScenarioConfig(
+        leader=_LOOP,
+        formation=_SLOTS,
+        faults=FaultProcess(),
+        turbulence=Turbulence(sigma=(0.1, 0.1, 0.05)),
+        sensor_noise=SensorNoise(),
+        param_uncertainty=ParamUncertainty(),
+        episode_seconds=30.0,
+    ),
+    "severe_faults": ScenarioConfig(
+        leader=_LOOP,
+        formation=_SLOTS,
+        faults=FaultProcess(
+            vehicle_fault_prob=1.0,
+            kinds=(("loss_of_effectiveness", 3.0), ("stuck", 1.0), ("incipient", 1.0), ("intermittent", 1.0)),
+            loss_of_effectiveness=(0.55, 0.75),
+            incipient_final=(0.5, 0.7),
+            intermittent_effectiveness=(0.3, 0.6),
+            onset_s=(5.0, 20.0),
+        ),
+        turbulence=Turbulence(sigma=(0.1, 0.1, 0.05)),
+        sensor_noise=SensorNoise(),
+        param_uncertainty=ParamUncertainty(),
+        episode_seconds=30.0,
+    ),
+    "wind": ScenarioConfig(
+        leader=_LOOP,
+        formation=_SLOTS,
+        faults=FaultProcess(vehicle_fault_prob=0.5, kinds=(("loss_of_effectiveness", 1.0),),
+                            loss_of_effectiveness=(0.55, 0.75)),  # fmt: skip
+        wind=(1.0, 0.5, 0.0),
+        turbulence=Turbulence(sigma=(0.3, 0.3, 0.15)),
+        sensor_noise=SensorNoise(),
+        param_uncertainty=ParamUncertainty(),
+        episode_seconds=30.0,
+    ),
+    "comm_faults": ScenarioConfig(
+        leader=_LOOP,
+        formation=_SLOTS,
+        faults=FaultProcess(),
+        comm_drop_prob=0.3,
+        comm_delay_steps=3,
+        sensor_noise=SensorNoise(),
+        param_uncertainty=ParamUncertainty(),
+        episode_seconds=30.0,
+    ),
+    "large_swarm": ScenarioConfig(
+        num_followers=16,
+        leader=LeaderRoute(waypoints=_scaled_route(4.0), speed=0.3, turn_rate=0.5, height=1.5, loop=True),
+        formation=Formation(shape="grid", spacing=0.8, start_jitter=0.1),
+        faults=FaultProcess(vehicle_fault_prob=0.25),
+        turbulence=Turbulence(sigma=(0.1, 0.1, 0.05)),
+        sensor_noise=SensorNoise(),
+        param_uncertainty=ParamUncertainty(),
+        limits=Limits(arena_half_size=12.0, ceiling=6.0),
+        episode_seconds=40.0,
+    ),
+}  # fmt: skip
+
+
+def scenarios() -> tuple[str, ...]:
+    """Names of the built-in scenarios."""
+    return tuple(SCENARIOS)
+
+
+def make_scenario(scenario: str | ScenarioConfig = "random_faults", **overrides) -> ScenarioConfig:
+    """A :class:`ScenarioConfig` from a scenario name (or config) with ``overrides`` applied.
+
+    Raises:
+        UnknownConfigKeyError: an override is not a field (the message lists the valid ones).
+        ConfigError: an unknown scenario name or an invalid value.
+    """
+    if isinstance(scenario, ScenarioConfig):
+        base = scenario
+    elif isinstance(scenario, str) and scenario in SCENARIOS:
+        base = SCENARIOS[scenario]
+    else:
+        raise ConfigError(f"unknown scenario {scenario!r}; valid scenarios are {', '.join(SCENARIOS)}")
+    if not overrides:
+        return base
+    try:
+        return base.replace(**overrides)
+    except UnknownConfigKeyError:
+        raise
+    except TypeError as e:  # a dataclass rejecting a value's type
+        raise ConfigError(f"invalid override for scenario {scenario!r}: {e}") from e

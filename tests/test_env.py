@@ -1,0 +1,291 @@
+"""The PettingZoo env: ecosystem checkers, determinism, input errors, episode end, spaces."""
+
+from __future__ import annotations
+
+import pickle
+import warnings
+
+import gymnasium
+import numpy as np
+import pettingzoo
+import pytest
+from gymnasium.utils.env_checker import check_env as gym_check_env
+from pettingzoo.test import api_test, max_cycles_test, parallel_api_test, parallel_seed_test, render_test
+from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+import swarm_env
+from swarm_env import (
+    OBS_LAYOUT,
+    ActionError,
+    ConfigError,
+    EpisodeEndedError,
+    FaultSpec,
+    NotResetError,
+    SingleVehicleEnv,
+    UnknownConfigKeyError,
+)
+
+HOVER_ACTION = np.float32(2 * 1.4 * 9.81 / 4 / 6.0 - 1)
+
+CHECK_SCENARIOS = ["nominal", "paper_single_fault", "random_faults", "severe_faults", "wind", "comm_faults"]
+
+
+def hover(env) -> dict:
+    return {a: np.full(4, HOVER_ACTION, dtype=np.float32) for a in env.agents}
+
+
+def test_scenarios_are_the_documented_ones():
+    assert set(swarm_env.scenarios()) == {
+        "nominal", "paper_single_fault", "paper_dual_fault", "random_faults", "severe_faults", "wind", "comm_faults",
+        "large_swarm",
+    }  # fmt: skip
+    assert swarm_env.SCENARIOS["nominal"].faults is None and swarm_env.SCENARIOS["nominal"].wind == (0, 0, 0)
+    dual = swarm_env.SCENARIOS["paper_dual_fault"]
+    assert [(f.motor, f.onset_s, f.magnitude) for f in dual.faults] == [(0, 35.0, 0.9), (3, 49.0, 1.05)]
+    assert dual.leader.height == 0.7 and dual.num_followers == 2 and dual.episode_seconds >= 80
+
+
+@pytest.mark.parametrize("scenario", CHECK_SCENARIOS)
+def test_pettingzoo_parallel_api(scenario):
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # the checker reports problems as warnings
+        parallel_api_test(swarm_env.parallel_env(scenario), num_cycles=400)
+
+
+@pytest.mark.parametrize("overrides", [{}, {"oracle_observations": True}, {"num_followers": 5, "max_cycles": 50}])
+def test_pettingzoo_parallel_api_configurations(overrides):
+    parallel_api_test(swarm_env.parallel_env("random_faults", **overrides), num_cycles=200)
+
+
+@pytest.mark.parametrize("scenario", ["random_faults", "comm_faults"])
+def test_pettingzoo_seed_test(scenario):
+    parallel_seed_test(lambda: swarm_env.parallel_env(scenario))
+
+
+def test_pettingzoo_aec_api_and_max_cycles():
+    api_test(swarm_env.env("random_faults"), num_cycles=100)
+    max_cycles_test(swarm_env)  # swarm_env.parallel_env(max_cycles=4) and swarm_env.env(max_cycles=4)
+
+
+def test_pettingzoo_render_test():
+    render_test(lambda render_mode=None: swarm_env.env("paper_dual_fault", render_mode=render_mode))
+    env = swarm_env.parallel_env("paper_dual_fault", render_mode="rgb_array")
+    env.reset(seed=0)
+    for _ in range(5):
+        env.step(hover(env))
+    img = env.render()
+    assert img.dtype == np.uint8 and img.ndim == 3 and img.shape[2] == 3 and img.shape[0] > 100
+    assert img.std() > 10  # something was drawn
+
+
+def test_registries():
+    env = pettingzoo.make("parallel", swarm_env.PARALLEL_ENV_ID, scenario="nominal")
+    assert isinstance(env, swarm_env.SwarmParallelEnv)
+    aec = pettingzoo.make("aec", swarm_env.PARALLEL_ENV_ID, scenario="nominal")
+    aec.reset(seed=0)
+    assert aec.agent_selection == "uav_0"
+    single = gymnasium.make(swarm_env.SINGLE_ENV_ID, scenario="paper_single_fault")
+    obs, _ = single.reset(seed=0)
+    assert obs.shape == (30,)
+
+
+@pytest.mark.parametrize("scenario", ["nominal", "random_faults"])
+def test_single_vehicle_env_passes_gymnasium_and_sb3_checkers(scenario):
+    gym_check_env(SingleVehicleEnv(scenario), skip_render_check=True)
+    sb3_check_env(SingleVehicleEnv(scenario), warn=True)
+
+
+def test_determinism_over_1000_steps_including_infos_and_faults():
+    import agents
+
+    overrides = dict(faults=swarm_env.FaultProcess(vehicle_fault_prob=1.0, onset_s=(1.0, 10.0)), num_followers=3,
+                     comm_drop_prob=0.2, turbulence=0.2, episode_seconds=25.0)  # fmt: skip
+    e1, e2 = swarm_env.parallel_env("random_faults", **overrides), swarm_env.parallel_env("random_faults", **overrides)
+    pid = agents.make("pid", e1)  # a flying controller, so the episode lasts
+    o1, i1 = e1.reset(seed=123)
+    o2, i2 = e2.reset(seed=123)
+    pid.reset()
+    rng = np.random.default_rng(0)
+    kinds_seen = set()
+    steps = 0
+    while e1.agents:
+        for a in o1:
+            np.testing.assert_array_equal(o1[a], o2[a])
+            assert gymnasium.utils.env_checker.data_equivalence(i1[a], i2[a], exact=True)
+            kinds_seen.update(k for k in i1[a]["fault"]["kind"] if k != "none")
+        act = pid.act({a: o1[a] for a in e1.agents})
+        act = {a: np.clip(v + 0.05 * rng.standard_normal(4), -1, 1).astype(np.float32) for a, v in act.items()}
+        o1, r1, t1, tr1, i1 = e1.step(act)
+        o2, r2, t2, tr2, i2 = e2.step(act)
+        assert r1 == r2 and t1 == t2 and tr1 == tr2
+        assert e1.agents == e2.agents
+        steps += 1
+    assert steps == 1250 and kinds_seen  # the whole episode flown, faults drawn and reported
+    # and a different seed gives a different episode
+    _, i3 = e1.reset(seed=124)
+    _, i4 = e2.reset(seed=123)
+    assert any(not np.array_equal(i3[a]["fault"]["onset_s"], i4[a]["fault"]["onset_s"]) for a in i3)
+
+
+def test_fresh_arrays_every_step_and_pickling():
+    env = swarm_env.parallel_env("random_faults")
+    obs0, _ = env.reset(seed=1)
+    obs1, *_, infos1 = env.step(hover(env))
+    for a in obs0:
+        assert obs0[a] is not obs1[a] and not np.shares_memory(obs0[a], obs1[a])
+    obs0["uav_0"][:] = 1e9  # mutating a returned array must not corrupt the env
+    obs2, *_ = env.step(hover(env))
+    assert np.abs(obs2["uav_0"]).max() < 1e3
+    clone = pickle.loads(pickle.dumps(env))
+    a, *_ = env.step(hover(env))
+    b, *_ = clone.step(hover(clone))
+    for k in a:
+        np.testing.assert_array_equal(a[k], b[k])
+
+
+def test_observation_layout_and_ground_truth_separation():
+    env = swarm_env.parallel_env("paper_single_fault", sensor_noise=None)
+    obs, infos = env.reset(seed=0)
+    o = obs["uav_0"]
+    assert o.dtype == np.float32 and o.shape == (len(swarm_env.OBS_NAMES),)
+    s = infos["uav_0"]["state"]
+    np.testing.assert_allclose(o[OBS_LAYOUT["position"]], s[:3], atol=1e-6)
+    np.testing.assert_allclose(o[OBS_LAYOUT["attitude"]], s[6:9], atol=1e-6)
+    np.testing.assert_allclose(o[OBS_LAYOUT["formation_error"]], infos["uav_0"]["formation_error"], atol=1e-6)
+    np.testing.assert_allclose(o[OBS_LAYOUT["slot"]], [-0.3, -0.25], atol=1e-7)
+    np.testing.assert_allclose(o[OBS_LAYOUT["prev_command"]], HOVER_ACTION, atol=1e-6)
+    # the observation never carries the fault: before and after onset it is the same function of the state
+    assert "oracle_effectiveness" not in env.obs_names[-8:][0]
+    oracle = swarm_env.parallel_env("paper_single_fault", oracle_observations=True)
+    oo, _ = oracle.reset(seed=0)
+    assert oo["uav_0"].shape == (38,)
+    np.testing.assert_array_equal(oo["uav_0"][OBS_LAYOUT["oracle_effectiveness"]], 1.0)
+
+
+def test_info_reports_the_true_fault():
+    env = swarm_env.parallel_env(
+        "paper_single_fault", faults=(FaultSpec(0, "rear", "loss_of_effectiveness", 0.1, 0.9),)
+    )
+    _, infos = env.reset(seed=0)
+    f = infos["uav_0"]["fault"]
+    assert f["kind"] == ["loss_of_effectiveness", "none", "none", "none"]
+    assert f["onset_s"][0] == 0.1 and np.isinf(f["onset_s"][1:]).all()
+    np.testing.assert_array_equal(f["effectiveness"], 1.0)
+    for _ in range(5):
+        _, _, _, _, infos = env.step(hover(env))
+    np.testing.assert_allclose(infos["uav_0"]["fault"]["effectiveness"], [0.9, 1, 1, 1])
+    assert infos["uav_1"]["fault"]["kind"] == ["none"] * 4
+    assert infos["uav_0"]["time_s"] == pytest.approx(0.1)
+
+
+def test_action_mapping_and_clipping():
+    env = swarm_env.parallel_env("nominal")
+    env.reset(seed=0)
+    _, _, _, _, infos = env.step({"uav_0": np.array([-1, 1, 0, 5.0], np.float32), "uav_1": hover(env)["uav_1"]})
+    np.testing.assert_allclose(infos["uav_0"]["thrust_command"], [0.0, 6.0, 3.0, 6.0])
+
+
+def test_bad_inputs_raise_typed_errors_naming_agent_value_and_fix():
+    env = swarm_env.parallel_env("nominal")
+    with pytest.raises(NotResetError, match=r"step\(\) called before reset\(\)"):
+        env.step({})
+    env.reset(seed=0)
+    good = hover(env)
+    with pytest.raises(ActionError, match=r"missing actions for live agent\(s\) \['uav_1'\]"):
+        env.step({"uav_0": good["uav_0"]})
+    with pytest.raises(ActionError, match=r"unknown agent 'uav_7'.*exactly one action per agent"):
+        env.step({**good, "uav_7": good["uav_0"]})
+    with pytest.raises(ActionError, match=r"action of 'uav_1' has shape \(3,\); expected \(4,\)"):
+        env.step({**good, "uav_1": np.zeros(3, np.float32)})
+    with pytest.raises(ActionError, match=r"action of 'uav_0' has dtype <U1"):
+        env.step({**good, "uav_0": np.array(list("abcd"))})
+    with pytest.raises(ActionError, match=r"action of 'uav_0' contains a non-finite value \[0.0, nan, 0.0, 0.0\]"):
+        env.step({**good, "uav_0": np.array([0, np.nan, 0, 0], np.float32)})
+    with pytest.raises(ActionError, match=r"non-finite value \[inf"):
+        env.step({**good, "uav_1": np.array([np.inf, 0, 0, 0])})
+    with pytest.raises(ActionError, match=r"actions must be a dict"):
+        env.step([good["uav_0"], good["uav_1"]])
+    # the errors left the env untouched
+    assert env.sim.time[0] == 0.0
+    with pytest.raises(
+        UnknownConfigKeyError,
+        match=r"unknown ScenarioConfig key\(s\) \['num_folowers'\]; valid keys are.*num_followers",
+    ):
+        swarm_env.parallel_env("nominal", num_folowers=3)
+    assert issubclass(UnknownConfigKeyError, TypeError)
+    with pytest.raises(ConfigError, match=r"unknown scenario 'papr'; valid scenarios are nominal"):
+        swarm_env.parallel_env("papr")
+    with pytest.raises(ConfigError, match=r"comm_drop_prob must be in \[0, 1\), got 1.5"):
+        swarm_env.parallel_env("nominal", comm_drop_prob=1.5)
+    with pytest.raises(ConfigError, match=r"physics_hz / control_hz must be a positive integer"):
+        swarm_env.parallel_env("nominal", control_hz=60)
+    with pytest.raises(ConfigError, match=r"action_mode 'torques' is unknown; valid modes are motors, residual"):
+        swarm_env.parallel_env("nominal", action_mode="torques")
+    with pytest.raises(ConfigError, match=r"render_mode 'ascii' is not supported"):
+        swarm_env.parallel_env("nominal", render_mode="ascii")
+
+
+def test_crash_terminates_the_agent_and_the_episode_then_ends():
+    env = swarm_env.parallel_env("nominal", episode_seconds=2.0)
+    env.reset(seed=0)
+    off = np.full(4, -1.0, np.float32)
+    rewards = []
+    while "uav_0" in env.agents:
+        _, r, term, trunc, infos = env.step({"uav_0": off, "uav_1": hover(env)["uav_1"]})
+        rewards.append(r["uav_0"])
+    assert term["uav_0"] and not trunc["uav_0"] and infos["uav_0"]["status"] == "ground_impact"
+    assert rewards[-1] < -40 and env.agents == ["uav_1"]
+    with pytest.raises(ActionError, match=r"agent 'uav_0' has already terminated"):
+        env.step({"uav_0": off, "uav_1": hover(env)["uav_1"]})
+    steps = 0
+    while env.agents:
+        _, _, term, trunc, _ = env.step(hover(env))
+        steps += 1
+    assert trunc["uav_1"] and not term["uav_1"]
+    assert env.sim.time[0] == pytest.approx(2.0)
+    with pytest.raises(EpisodeEndedError, match=r"after the episode ended.*call env.reset\(\)"):
+        env.step({})
+
+
+def test_fuzz_random_and_extreme_actions_under_severe_faults_never_give_nan():
+    env = swarm_env.parallel_env("severe_faults", num_followers=4, turbulence=1.0, wind=(2.0, 0.0, 0.0))
+    rng = np.random.default_rng(0)
+    for episode in range(4):
+        obs, _ = env.reset(seed=episode)
+        while env.agents:
+            kind = rng.integers(4)
+            act = {}
+            for a in env.agents:
+                if kind == 0:
+                    act[a] = rng.uniform(-1, 1, 4).astype(np.float32)
+                elif kind == 1:
+                    act[a] = rng.choice([-1.0, 1.0], 4).astype(np.float32)
+                elif kind == 2:
+                    act[a] = rng.uniform(-1e6, 1e6, 4)
+                else:
+                    act[a] = np.clip(HOVER_ACTION + 0.1 * rng.standard_normal(4), -1, 1)
+            obs, rew, *_ = env.step(act)
+            for a in obs:
+                assert np.isfinite(obs[a]).all() and np.isfinite(rew[a])
+
+
+def test_comm_faults_show_in_the_leader_age():
+    env = swarm_env.parallel_env("comm_faults", faults=None, param_uncertainty=None)  # open-loop hover holds
+    env.reset(seed=0)
+    ages = []
+    for k in range(200):
+        obs, *_ = env.step(hover(env))
+        if k >= 5:  # after the start, where the first packet (t = 0) is still in flight
+            ages.extend(float(obs[a][OBS_LAYOUT["leader_age"]][0]) for a in obs)
+    ages = np.array(ages)
+    assert ages.min() == pytest.approx(3 * 0.02) and ages.max() > 0.1
+
+
+def test_large_swarm_runs():
+    env = swarm_env.parallel_env("large_swarm")
+    obs, _ = env.reset(seed=0)
+    assert len(obs) == 16
+    for _ in range(20):
+        obs, *_ = env.step(hover(env))
+    assert len(env.agents) == 16
+    assert env.state().shape == (16 * 16 + 9,)
