@@ -9,10 +9,15 @@ from __future__ import annotations
 from swarm_env.errors import ConfigError
 
 from .base import Policy
+from .ftc import SMOFTC, FTCCascade, OracleFTC, SMOFTCFullOrder
 from .pid import PIDCascade, PIDGains, PIDPolicy
 
 POLICIES: dict[str, type[Policy]] = {
+    "smo_ftc": SMOFTC,
+    "nominal": FTCCascade,
     "pid": PIDPolicy,
+    "oracle_ftc": OracleFTC,
+    "smo_ftc_full_order": SMOFTCFullOrder,
 }
 """Registered policy names -> classes."""
 
@@ -26,4 +31,15 @@ def make(name: str, env, **params) -> Policy:
     return cls(env, **params)
 
 
-__all__ = ["POLICIES", "PIDCascade", "PIDGains", "PIDPolicy", "Policy", "make"]
+__all__ = [
+    "FTCCascade",
+    "OracleFTC",
+    "PIDCascade",
+    "PIDGains",
+    "PIDPolicy",
+    "POLICIES",
+    "Policy",
+    "SMOFTC",
+    "SMOFTCFullOrder",
+    "make",
+]

@@ -116,7 +116,8 @@ SCENARIOS: dict[str, ScenarioConfig] = {
     ),
     "paper_single_fault": ScenarioConfig(
         leader=_PAPER_LEADER,
-        formation=Formation(offsets=((-0.3, -0.25), (-0.3, 0.25)), start_positions=((0.8, 0.45), (0.1, 1.0))),
+        # echelon right: from the paper's start positions neither follower crosses the other's path
+        formation=Formation(offsets=((-0.3, -0.25), (-0.3, -0.75)), start_positions=((0.8, 0.45), (0.1, 1.0))),
         faults=(PAPER_REAR_FAULT,),
         sensor_noise=SensorNoise(),
         episode_seconds=90.0,

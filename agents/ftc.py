@@ -1,0 +1,216 @@
+"""The paper's fault-tolerant cascade as policies: formation PI law -> integral SMC -> allocation ->
+compensation with the observer's fault estimate (Eq. 55-56).
+
+Policies (``agents.make(name, env)``):
+
+* ``smo_ftc``: the reference policy, reduced-order SMO fault estimates (``agents.quad_observer``).
+* ``smo_ftc_full_order``: the same with the full-order SMO.
+* ``nominal``: the same cascade without observer and compensation.
+* ``oracle_ftc``: compensates with the true fault read from ``infos`` (privileged upper bound).
+
+Compensation, the well-posed form of Eq. 55-56 for thrust faults: a motor with effectiveness
+``lambda`` and bias ``b`` produces ``lambda F + b``, so commanding ``(F_des - b_hat) / lambda_hat`` restores
+the desired thrust; the observer's estimate ``f_hat = F_eff - F`` is used in its multiplicative form
+(``lambda_hat = 1 + f_hat / F``) for the motors it has flagged, clipped to ``[lambda_min, 2]`` and saturated
+to ``[0, F_max]``. The paper's ``-B^T (B B^T)^-1 (D Phi + E f)`` needs ``B B^T`` invertible, which fails for
+the tall ``B`` (16 x 4); the per-motor inverse is the exact solution for faults on the thrusts.
+"""
+
+from __future__ import annotations
+
+import numba as nb
+import numpy as np
+
+from swarm_env import OBS_LAYOUT
+
+from .allocation import allocate_one, tilt_thrust_one
+from .base import Policy, applied_thrust, split_observation
+from .ismc import IntegralSMC, ISMCGains, ismc_step_one
+from .outer_loop import FormationGains, FormationLoop, formation_step_one
+from .quad_observer import ObserverGains, QuadFullOrderSMO, QuadReducedOrderSMO
+
+# observation columns used by the cascade kernel (swarm_env.OBS_LAYOUT), passed as an argument
+_COLS = np.array(
+    [OBS_LAYOUT[k].start for k in ("position", "velocity", "attitude", "rates", "formation_error", "leader_position",
+                                   "leader_heading", "leader_speed", "leader_turn_rate", "slot")],
+    dtype=np.int64,
+)  # fmt: skip
+
+
+@nb.njit(cache=True)
+def fault_limits_one(lam, bias, active, fmax, lam_min, lo, hi):
+    """Produced-thrust limits (4,) of each motor: ``[b, lambda F_max + b]`` where a fault is compensated
+    (``active``), ``[0, F_max]`` otherwise. ``lambda`` is clipped to ``[lam_min, 2]``."""
+    for i in range(4):
+        if active[i]:
+            lm = min(max(lam[i], lam_min), 2.0)
+            lo[i] = max(bias[i], 0.0)
+            hi[i] = max(lm * fmax + bias[i], lo[i])
+        else:
+            lo[i] = 0.0
+            hi[i] = fmax
+
+
+@nb.njit(cache=True)
+def compensate_one(F_eff, lam, bias, active, fmax, lam_min, out):
+    """Eq. 55-56 for thrust faults: the commands that make motors with effectiveness ``lam`` and bias ``bias``
+    produce ``F_eff`` where ``active``, ``(F_eff - b) / lambda``; saturated to ``[0, F_max]``."""
+    for i in range(4):
+        c = F_eff[i]
+        if active[i]:
+            c = (F_eff[i] - bias[i]) / min(max(lam[i], lam_min), 2.0)
+        out[i] = min(max(c, 0.0), fmax)
+
+
+def compensate(F_eff, lam_hat, bias_hat, active, fmax: float, lam_min: float = 0.2):
+    """Array form of :func:`compensate_one`: commands (k, 4) [N]."""
+    F_eff = np.asarray(F_eff, dtype=float)
+    out = np.empty_like(F_eff)
+    for k in range(out.shape[0]):
+        compensate_one(F_eff[k], lam_hat[k], bias_hat[k], active[k], fmax, lam_min, out[k])
+    return out
+
+
+@nb.njit(cache=True)
+def _cascade_kernel(idx, obs, cols, lam, bias, active, d, dt, fg, f_int, f_psi, f_init, ig, ilim, i_int, i_started,
+                    saturated, m, g, J, kw, Minv, fmax, cmd_out, S_out, Fdes_out, vw_out):  # fmt: skip
+    p0, v0, a0, r0, e0, lp0, lh0, ls0, lw0, s0 = cols
+    y_ref = np.empty(4)
+    dy_ref = np.zeros(4)
+    wrench = np.empty(4)
+    lo = np.empty(4)
+    hi = np.empty(4)
+    for j in range(idx.size):
+        k = idx[j]
+        o = obs[j]
+        psi = o[a0 + 2]
+        # outer loop (Eq. 22-24): (V*, w*) -> heading and velocity references -> tilt references
+        ax, ay, psi_ref, vs, ws = formation_step_one(
+            k, o[e0], o[e0 + 1], o[s0], o[s0 + 1], psi, o[lh0], o[ls0], o[lw0], o[v0], o[v0 + 1], f_int, f_psi,
+            f_init, d, dt, fg,
+        )  # fmt: skip
+        _, phi_ref, theta_ref = tilt_thrust_one(ax, ay, 0.0, psi, m, g, fg[9])
+        y_ref[0] = -o[lp0 + 2]  # the leader's height
+        y_ref[1] = phi_ref
+        y_ref[2] = theta_ref
+        y_ref[3] = psi_ref
+        dy_ref[3] = ws
+        # inner loop (Eq. 26-31) -> wrench -> motors; then compensation (Eq. 55-56)
+        ismc_step_one(k, o[p0 + 2], o[v0 + 2], o[a0 : a0 + 3], o[r0 : r0 + 3], y_ref, dy_ref, i_int, i_started,
+                      saturated[k], ig, ilim, dt, m, g, J, kw, S_out[j], wrench)  # fmt: skip
+        # saturation-aware allocation in produced thrust, within the limits the estimated faults leave
+        fault_limits_one(lam[j], bias[j], active[j], fmax, 0.2, lo, hi)
+        saturated[k] = allocate_one(wrench[0], wrench[1], wrench[2], wrench[3], Minv, lo, hi, Fdes_out[j])
+        compensate_one(Fdes_out[j], lam[j], bias[j], active[j], fmax, 0.2, cmd_out[j])
+        vw_out[j, 0] = vs
+        vw_out[j, 1] = ws
+
+
+class FTCCascade(Policy):
+    """``agents.make("nominal", env, formation_gains=..., ismc_gains=...)``: the paper's cascade without
+    fault compensation. Subclasses add an observer (``smo_ftc``) or the true fault (``oracle_ftc``)."""
+
+    name = "nominal"
+    observer_cls = None
+
+    def __init__(self, env, formation_gains: FormationGains | None = None, ismc_gains: ISMCGains | None = None,
+                 observer_gains: ObserverGains | None = None, **params) -> None:  # fmt: skip
+        self._fg, self._ig, self._og = formation_gains, ismc_gains, observer_gains
+        super().__init__(env, **params)
+        p = self.params
+        self._model = (p.mass, p.gravity, p.inertia_matrix(), np.array(p.drag_angular), p.mixer_inverse())
+
+    def _reset_state(self) -> None:
+        n = len(self.agents)
+        self.outer = FormationLoop(self.d, self.dt, self._fg)
+        self.outer.reset(n)
+        self.ismc = IntegralSMC(self.params, self.dt, self._ig)
+        self.ismc.reset(n)
+        self.saturated = np.zeros(n, dtype=np.int64)
+        self.observer = self.observer_cls(self.params, self.dt, self._og) if self.observer_cls else None
+        if self.observer is not None:
+            self.observer.reset(n)
+        self.lam_hat = np.ones((n, 4))
+        self.bias_hat = np.zeros((n, 4))
+        self.detected = np.zeros((n, 4), dtype=bool)
+        self.last = {}
+
+    def _act(self, idx, obs, infos, names):
+        lam, bias, active = self._fault_estimate(idx, obs, infos, names)
+        k = len(idx)
+        cmd, S, F_des, vw = np.empty((k, 4)), np.empty((k, 4)), np.empty((k, 4)), np.empty((k, 2))
+        m, g, J, kw, Minv = self._model
+        _cascade_kernel(idx, obs, _COLS, lam, bias, active, self.d, self.dt, self.outer.vector, self.outer.integral,
+                        self.outer.psi_ref, self.outer.initialized, self.ismc.G, self.ismc.gains.integral_limit,
+                        self.ismc.integral, self.ismc.started, self.saturated, m, g, J, kw, Minv, self.fmax, cmd, S,
+                        F_des, vw)  # fmt: skip
+        self.last = {"S": S, "F_des": F_des, "v_star": vw[:, 0], "w_star": vw[:, 1]}
+        return cmd
+
+    def _fault_estimate(self, idx, obs, infos, names):
+        """``(lambda, bias, active)`` (k, 4) used for compensation; none for the nominal cascade."""
+        k = len(idx)
+        return np.ones((k, 4)), np.zeros((k, 4)), np.zeros((k, 4), dtype=np.bool_)
+
+
+class SMOFTC(FTCCascade):
+    """``agents.make("smo_ftc", env, observer_gains=ObserverGains(...), ...)``: the reference policy.
+
+    The reduced-order SMO runs on every agent's measured state and applied command (both in the
+    observation); flagged motors are compensated with the estimated effectiveness.
+    """
+
+    name = "smo_ftc"
+    observer_cls = QuadReducedOrderSMO
+
+    def _fault_estimate(self, idx, obs, infos, names):
+        o = split_observation(obs)
+        lam, bias, det = self.observer.update(idx, obs[:, :12], applied_thrust(o, self.fmax))
+        self.lam_hat[idx], self.bias_hat[idx], self.detected[idx] = lam, bias, det
+        # the estimate is the multiplicative form of f_hat; compensate with it (no separate bias)
+        return lam, np.zeros_like(bias), det
+
+    def diagnostics(self) -> dict[str, dict[str, np.ndarray]]:
+        return {
+            a: {
+                "effectiveness_hat": self.lam_hat[i].copy(),
+                "bias_hat": self.bias_hat[i].copy(),
+                "fault_detected": self.detected[i].copy(),
+                "thrust_hat": self.observer.F[i].copy(),
+                "disturbance_hat": self.observer.phi_hat[i].copy(),
+            }
+            for a, i in self.index.items()
+        }
+
+
+class SMOFTCFullOrder(SMOFTC):
+    """``agents.make("smo_ftc_full_order", env)``: the reference scheme with the full-order SMO."""
+
+    name = "smo_ftc_full_order"
+    observer_cls = QuadFullOrderSMO
+
+
+class OracleFTC(FTCCascade):
+    """``agents.make("oracle_ftc", env)``: PRIVILEGED. Compensates with the true fault from ``infos``
+    (``infos[agent]["fault"]``); an upper bound for what perfect fault estimation would give."""
+
+    name = "oracle_ftc"
+    privileged = True
+
+    def _fault_estimate(self, idx, obs, infos, names):
+        if infos is None:
+            from swarm_env.errors import ConfigError
+
+            raise ConfigError("oracle_ftc reads the true fault from infos: call policy.act(observations, infos)")
+        lam = np.stack([infos[a]["fault"]["effectiveness"] for a in names])
+        bias = np.stack([infos[a]["fault"]["bias"] for a in names])
+        active = (lam != 1.0) | (bias != 0.0)
+        self.lam_hat[idx], self.bias_hat[idx], self.detected[idx] = lam, bias, active
+        return lam, bias, active.astype(np.bool_)
+
+    def diagnostics(self) -> dict[str, dict[str, np.ndarray]]:
+        return {
+            a: {"effectiveness_hat": self.lam_hat[i].copy(), "bias_hat": self.bias_hat[i].copy(),
+                "fault_detected": self.detected[i].copy()}
+            for a, i in self.index.items()
+        }  # fmt: skip

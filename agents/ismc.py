@@ -1,0 +1,146 @@
+"""Inner loop: integral sliding-mode tracking of height, roll, pitch and yaw (Eq. 26-31 in spirit).
+
+Per channel ``y`` in ``(h, phi, theta, psi)`` with reference ``y_r``: the tracking error ``e = y_r - y``,
+the output error ``e_y = de + Lambda e`` and the integral sliding surface of Eq. 26
+
+    S = e_y + K int(e_y) dt,      dS/dt = d2e + Lambda de + K e_y                    (Eq. 27)
+
+With ``V = S^2 / 2`` (Eq. 28) the command
+
+    d2y_cmd = d2y_r + Lambda de + K e_y + k S + rho sat(S / phi)                    (Eq. 30, smooth)
+
+makes ``dV/dt = -k S^2 - rho S sat(S/phi) - S Delta`` (Eq. 31): negative outside the boundary layer
+``|S| > phi`` whenever the model error ``|Delta| < rho``. The integrator starts at ``-e_y(0) / K`` so that
+``S(0) = 0`` (no reaching phase, the classical integral SMC property); while the actuators saturate it may
+only unwind (conditional-integration anti-windup). ``sat`` replaces the paper's ``sign`` (Eq. 30) to avoid chattering.
+
+The commands map to the wrench by feedback linearisation of the nominal rigid body:
+``T = m (g + d2h_cmd) / (cos phi cos theta)`` and ``M = J dw_cmd + w x J w + K_w w`` with
+``dw_cmd = W^-1 (d2eta_cmd - dW w)`` (Euler kinematics, Eq. 16), then motor thrusts through the square
+inverse mixer (the paper's ``B^T (B B^T)^-1`` does not exist for the tall ``B``; see docs/deviations.md).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numba as nb
+import numpy as np
+
+from swarm_env.params import QuadParams
+
+CHANNELS = ("height", "roll", "pitch", "yaw")
+
+
+@dataclass(frozen=True)
+class ISMCGains:
+    """Per-channel gains ``(height, roll, pitch, yaw)``.
+
+    Attributes:
+        lam: ``Lambda`` of ``e_y = de + Lambda e`` [1/s].
+        k_int: ``K`` of Eq. 26 [1/s].
+        k_reach: linear reaching gain ``k`` [1/s].
+        rho: switching gain [m/s^2 or rad/s^2] (bound on the model error it rejects).
+        phi: boundary-layer half-width of ``S`` [m/s or rad/s].
+        integral_limit: bound of each ``int(e_y)`` state.
+    """
+
+    lam: tuple[float, float, float, float] = (2.0, 6.0, 6.0, 2.0)
+    k_int: tuple[float, float, float, float] = (1.0, 2.0, 2.0, 0.5)
+    k_reach: tuple[float, float, float, float] = (2.5, 6.0, 6.0, 1.5)
+    rho: tuple[float, float, float, float] = (0.5, 3.0, 3.0, 0.5)
+    phi: tuple[float, float, float, float] = (0.1, 0.3, 0.3, 0.2)
+    integral_limit: float = 3.0
+
+    def matrix(self) -> np.ndarray:
+        """(5, 4) rows lam, k_int, k_reach, rho, phi, for the numba kernels."""
+        return np.array([self.lam, self.k_int, self.k_reach, self.rho, self.phi], dtype=float)
+
+
+@nb.njit(cache=True)
+def euler_rates_one(phi, theta, w):
+    """``d(phi, theta, psi)/dt = W(phi, theta) w`` (Eq. 16)."""
+    sf, cf, tt, ct = math.sin(phi), math.cos(phi), math.tan(theta), math.cos(theta)
+    a = w[1] * sf + w[2] * cf
+    return w[0] + a * tt, w[1] * cf - w[2] * sf, a / ct
+
+
+@nb.njit(cache=True)
+def body_accel_from_euler_accel(phi, theta, deta, w, ddeta):
+    """``dw = W^-1 (d2eta - dW w)``: body angular acceleration for Euler accelerations ``d2eta``."""
+    sf, cf, st, ct, tt = math.sin(phi), math.cos(phi), math.sin(theta), math.cos(theta), math.tan(theta)
+    dphi, dth = deta[0], deta[1]
+    q, r = w[1], w[2]
+    a0 = dphi * (cf * tt * q - sf * tt * r) + dth * (sf / ct**2 * q + cf / ct**2 * r)
+    a1 = dphi * (-sf * q - cf * r)
+    a2 = dphi * (cf / ct * q - sf / ct * r) + dth * (sf * tt / ct * q + cf * tt / ct * r)
+    r0, r1, r2 = ddeta[0] - a0, ddeta[1] - a1, ddeta[2] - a2
+    return r0 - st * r2, cf * r1 + sf * ct * r2, -sf * r1 + cf * ct * r2
+
+
+@nb.njit(cache=True)
+def ismc_step_one(k, pos_z, vel_z, att, w, y_ref, dy_ref, integral, started, freeze, G, ilim, dt, m, g, J, kw,
+                  S_out, wrench_out):  # fmt: skip
+    """One ISMC step of agent ``k``: sliding variables into ``S_out`` (4,) and ``(T, Mx, My, Mz)`` into
+    ``wrench_out``; updates the agent's integrators (in place). ``G`` = :meth:`ISMCGains.matrix`; ``freeze`` is the
+    allocation's saturation code of the last step (1: yaw limited, 2: everything)."""
+    phi, theta = att[0], att[1]
+    deta = euler_rates_one(phi, theta, w)
+    y0, y1, y2, y3 = -pos_z, att[0], att[1], att[2]
+    dys = (-vel_z, deta[0], deta[1], deta[2])
+    ys = (y0, y1, y2, y3)
+    ddy = np.empty(4)
+    first = not started[k]
+    for c in range(4):
+        e = y_ref[c] - ys[c]
+        if c == 3:
+            e = (e + math.pi) % (2.0 * math.pi) - math.pi
+        de = dy_ref[c] - dys[c]
+        ey = de + G[0, c] * e
+        if first:
+            integral[k, c] = -ey / G[1, c]  # S(0) = 0
+        elif freeze == 0 or (freeze == 1 and c < 3) or ey * integral[k, c] < 0.0:  # saturated: only unwind
+            integral[k, c] = min(max(integral[k, c] + ey * dt, -ilim), ilim)
+        S = ey + G[1, c] * integral[k, c]
+        S_out[c] = S
+        ddy[c] = G[0, c] * de + G[1, c] * ey + G[2, c] * S + G[3, c] * min(max(S / G[4, c], -1.0), 1.0)
+    started[k] = True
+    tilt = max(math.cos(phi) * math.cos(theta), 0.5)
+    wrench_out[0] = m * (g + ddy[0]) / tilt
+    dw = body_accel_from_euler_accel(phi, theta, deta, w, ddy[1:])
+    Jw0 = J[0, 0] * w[0] + J[0, 1] * w[1] + J[0, 2] * w[2]
+    Jw1 = J[1, 0] * w[0] + J[1, 1] * w[1] + J[1, 2] * w[2]
+    Jw2 = J[2, 0] * w[0] + J[2, 1] * w[1] + J[2, 2] * w[2]
+    cx = w[1] * Jw2 - w[2] * Jw1
+    cy = w[2] * Jw0 - w[0] * Jw2
+    cz = w[0] * Jw1 - w[1] * Jw0
+    for i in range(3):
+        wrench_out[1 + i] = J[i, 0] * dw[0] + J[i, 1] * dw[1] + J[i, 2] * dw[2] + (cx, cy, cz)[i] + kw[i] * w[i]
+
+
+class IntegralSMC:
+    """Per-agent state of the integral SMC and an array interface to :func:`ismc_step_one`."""
+
+    def __init__(self, params: QuadParams, dt: float, gains: ISMCGains | None = None) -> None:
+        self.params = params
+        self.dt = dt
+        self.gains = gains or ISMCGains()
+        self.G = self.gains.matrix()
+        self.J = params.inertia_matrix()
+        self.kw = np.array(params.drag_angular)
+
+    def reset(self, n: int) -> None:
+        self.integral = np.zeros((n, 4))
+        self.started = np.zeros(n, dtype=np.bool_)
+
+    def __call__(self, idx, pos, vel, att, rates, y_ref, dy_ref, freeze):
+        """Sliding variables (k, 4) and wrench (k, 4) ``(T, Mx, My, Mz)`` for agents ``idx``."""
+        S = np.empty((len(idx), 4))
+        wrench = np.empty((len(idx), 4))
+        p = self.params
+        for j, k in enumerate(idx):
+            ismc_step_one(k, pos[j, 2], vel[j, 2], att[j], rates[j], y_ref[j], dy_ref[j], self.integral, self.started,
+                          int(freeze[j]), self.G, self.gains.integral_limit, self.dt, p.mass, p.gravity, self.J,
+                          self.kw, S[j], wrench[j])  # fmt: skip
+        return S, wrench

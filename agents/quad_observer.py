@@ -1,0 +1,327 @@
+"""Sliding-mode fault observers for the quadrotor: reduced order (the paper's) and full order (baseline).
+
+Partition (Section 3, Eq. 32): the unmeasured part ``x1`` is the 4 motor thrusts, the measured part
+``y = x2`` the rigid-body state ``(position, ground velocity, Euler angles, body rates)`` (12). The
+thrust faults ``f = F_eff - F`` (4) enter the measured velocity and rate dynamics exactly where the thrusts
+do; horizontal disturbance accelerations ``Phi`` (2, wind and drag mismatch) enter the horizontal velocity
+rows. :func:`quadrotor_smo_design` checks the design conditions on the hover linearisation
+(``docs/observer.md``): rank(C [D E]) = rank([D E]) = 6, detectable, invariant zeros at ``-omega_m``
+(minimum phase), Theorem 1 (the ``z1`` dynamics, the motor lag, are linear: ``L_g = 0``), and ``K = 0``.
+
+Discrete-time implementation at the control rate, batched over agents:
+
+* ``z1``: the motor-lag model driven by the applied commands (exact zero-order-hold step), Eq. 37 with K = 0;
+* output estimator: ``y_hat+ = y_hat + dt (f2(y, F_bar) + a e_y + v)``, ``v = rho e/(||e|| + delta)`` per block
+  (Eq. 54), with ``f2`` the nominal nonlinear rigid-body model evaluated at the measured state and the
+  interval-average thrust ``F_bar`` (Eq. 37's ``G2(T^-1 z, u)`` with the measured part of ``z``);
+* equivalent output injection with the boundary-layer correction ``v_eq = LPF(v + a e_y)``, and
+  reconstruction ``[Phi; f] = [D2 E2](y)^+ v_eq`` (Eq. 49-53; the input matrix at the measured attitude).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numba as nb
+import numpy as np
+import scipy.linalg
+
+from swarm_env.params import QuadParams
+
+from .smo import SMODesign, design_reduced_order_smo
+
+# measured-state layout (rows of y): position 0-2, ground velocity 3-5, Euler angles 6-8, body rates 9-11
+_VEL, _RATE = slice(3, 6), slice(9, 12)
+BLOCKS = (slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12))
+
+
+def _linear_model(params: QuadParams):
+    """Hover linearisation reordered to ``x = [F (4); y (12)]`` plus ``C, D, E, B`` of the design."""
+    A16, B16 = params.hover_linearization(0.0)
+    order = [12, 13, 14, 15] + list(range(12))  # motors first, then the rigid body
+    A = A16[np.ix_(order, order)]
+    B = B16[order]
+    C = np.hstack([np.zeros((12, 4)), np.eye(12)])
+    E = A[:, 0:4].copy()  # a thrust fault enters like the thrust itself...
+    E[0:4] = 0.0  # ...but not the motor dynamics
+    D = np.zeros((16, 2))
+    D[4 + 3, 0] = D[4 + 4, 1] = 1.0  # horizontal accelerations
+    return A, B, C, D, E
+
+
+def quadrotor_smo_design(params: QuadParams, gamma_fault: float | None = None, gamma_dist: float = 2.0) -> SMODesign:
+    """The reduced-order SMO design (and its checked conditions) for a quadrotor of nominal ``params``."""
+    A, B, C, D, E = _linear_model(params)
+    return design_reduced_order_smo(
+        A, C, D=D, E=E, B=B, lipschitz=0.0, gamma1=gamma_dist,
+        gamma2=params.max_thrust * 2.0 if gamma_fault is None else gamma_fault, W=0.1,
+    )  # fmt: skip
+
+
+@nb.njit(cache=True)
+def rb_rates_one(y, F, m, g, J, Jinv, mix, kd, kw, out, R):
+    """Nominal model ``dy/dt`` of one vehicle into ``out`` (12,) at measured state ``y`` (12,) with motor
+    thrusts ``F`` (4,); the body->ground rotation goes into ``R`` (3, 3)."""
+    phi, theta, psi = y[6], y[7], y[8]
+    sf, cf, st, ct = math.sin(phi), math.cos(phi), math.sin(theta), math.cos(theta)
+    sp, cp = math.sin(psi), math.cos(psi)
+    R[0, 0], R[0, 1], R[0, 2] = ct * cp, sf * st * cp - cf * sp, cf * st * cp + sf * sp
+    R[1, 0], R[1, 1], R[1, 2] = ct * sp, sf * st * sp + cf * cp, cf * st * sp - sf * cp
+    R[2, 0], R[2, 1], R[2, 2] = -st, sf * ct, cf * ct
+    T = F[0] + F[1] + F[2] + F[3]
+    M = np.zeros(3)
+    for i in range(3):
+        M[i] = mix[1 + i, 0] * F[0] + mix[1 + i, 1] * F[1] + mix[1 + i, 2] * F[2] + mix[1 + i, 3] * F[3]
+    db = np.zeros(3)
+    for i in range(3):  # body drag on R^T v
+        db[i] = -kd[i] * (R[0, i] * y[3] + R[1, i] * y[4] + R[2, i] * y[5])
+    for i in range(3):
+        out[i] = y[3 + i]
+        out[3 + i] = (R[i, 0] * db[0] + R[i, 1] * db[1] + R[i, 2] * db[2] - R[i, 2] * T) / m
+    out[5] += g
+    w0, w1, w2 = y[9], y[10], y[11]
+    Jw0 = J[0, 0] * w0 + J[0, 1] * w1 + J[0, 2] * w2
+    Jw1 = J[1, 0] * w0 + J[1, 1] * w1 + J[1, 2] * w2
+    Jw2 = J[2, 0] * w0 + J[2, 1] * w1 + J[2, 2] * w2
+    t0 = M[0] - (w1 * Jw2 - w2 * Jw1) - kw[0] * w0
+    t1 = M[1] - (w2 * Jw0 - w0 * Jw2) - kw[1] * w1
+    t2 = M[2] - (w0 * Jw1 - w1 * Jw0) - kw[2] * w2
+    for i in range(3):
+        out[9 + i] = Jinv[i, 0] * t0 + Jinv[i, 1] * t1 + Jinv[i, 2] * t2
+    a = w1 * sf + w2 * cf
+    out[6] = w0 + a * st / ct
+    out[7] = w1 * cf - w2 * sf
+    out[8] = a / ct
+
+
+def _model_arrays(params: QuadParams):
+    J = params.inertia_matrix()
+    return (params.mass, params.gravity, J, np.linalg.inv(J), params.mixer(), np.array(params.drag_linear),
+            np.array(params.drag_angular))  # fmt: skip
+
+
+def rigid_body_rates(y, F, params: QuadParams):
+    """Array form of :func:`rb_rates_one`: ``dy/dt`` (k, 12) and ``R`` (k, 3, 3) for ``y`` (k, 12), ``F`` (k, 4)."""
+    y, F = np.atleast_2d(y).astype(float), np.atleast_2d(F).astype(float)
+    out, R = np.empty((len(y), 12)), np.empty((len(y), 3, 3))
+    model = _model_arrays(params)
+    for k in range(len(y)):
+        rb_rates_one(y[k], F[k], *model, out[k], R[k])
+    return out, R
+
+
+def unknown_input_matrix(R, params: QuadParams):
+    """``[D2 E2]`` (k, 12, 6) at body orientations ``R`` (k, 3, 3): horizontal accelerations, then the four
+    thrust faults (each pushes along ``-R e3`` and torques like its thrust)."""
+    k = R.shape[0]
+    G = np.zeros((k, 12, 6))
+    G[:, 3, 0] = G[:, 4, 1] = 1.0
+    G[:, 3:6, 2:6] = -R[:, :, 2:3] / params.mass
+    G[:, 9:12, 2:6] = np.linalg.solve(params.inertia_matrix(), params.mixer()[1:])
+    return G
+
+
+@dataclass(frozen=True)
+class ObserverGains:
+    """Discrete SMO tuning.
+
+    Attributes:
+        a: stable linear output-error gain (``A22^s = -a I``) [1/s].
+        k_switch: linear-equivalent gain ``rho / delta`` of the smooth switching term inside its layer [1/s];
+            ``dt (a + k_switch) ~ 1`` is dead-beat at the control rate.
+        rho: switching gain per block (position, velocity, attitude, rate) in the block's units per s
+            (Eq. 39 bound: the velocity and rate blocks cover the largest thrust fault).
+        lpf_tau: time constant of the equivalent-injection low-pass filter [s].
+        detect_threshold: ``|lambda_hat - 1|`` above which a motor is flagged faulty.
+        detect_hold_s: how long the threshold must be exceeded before the flag is raised (and cleared).
+    """
+
+    a: float = 10.0
+    k_switch: float = 40.0
+    rho: tuple[float, float, float, float] = (0.5, 10.0, 0.5, 60.0)
+    lpf_tau: float = 0.25
+    detect_threshold: float = 0.03
+    detect_hold_s: float = 0.3
+
+
+@nb.njit(cache=True)
+def _observer_kernel(idx, Y, U, full, started, F, y_prev, y_hat, e_prev, v_prev, u_eq, f_hat, phi_hat, F_bar, over,
+                     detected, model, JM, Gl, Inj, rho, delta, alpha, decay, avg, dt, thr, hold, fmin, lam_out,
+                     bias_out, det_out):  # fmt: skip
+    m, g, J, Jinv, mix, kd, kw = model
+    rates = np.empty(12)
+    R = np.empty((3, 3))
+    G6 = np.zeros((6, 6))
+    b6 = np.empty(6)
+    for j in range(idx.size):
+        k = idx[j]
+        y = Y[j]
+        u = U[j]
+        if not started[k]:
+            for i in range(4):
+                F[k, i] = u[i]
+            for i in range(12):
+                y_prev[k, i] = y[i]
+                y_hat[k, i] = y[i]
+                e_prev[k, i] = 0.0
+                v_prev[k, i] = 0.0
+                u_eq[k, i] = 0.0
+        Fb = np.empty(4)
+        for i in range(4):
+            Fb[i] = u[i] + (F[k, i] - u[i]) * avg
+            F_bar[k, i] = Fb[i]
+            F[k, i] = u[i] + (F[k, i] - u[i]) * decay
+        # prediction over the last interval: the model at the measured (reduced) or estimated (full) state
+        if full:
+            rb_rates_one(y_hat[k], Fb, m, g, J, Jinv, mix, kd, kw, rates, R)
+        else:
+            rb_rates_one(y_prev[k], Fb, m, g, J, Jinv, mix, kd, kw, rates, R)
+        if started[k]:
+            for i in range(12):
+                acc = rates[i] + v_prev[k, i]
+                if full:  # dense output-error gain
+                    for c in range(12):
+                        acc += Gl[i, c] * e_prev[k, c]
+                else:  # A22s = -a I: a diagonal gain
+                    acc += Gl[i, i] * e_prev[k, i]
+                y_hat[k, i] += dt * acc
+        e = np.empty(12)
+        for i in range(12):
+            e[i] = y[i] - y_hat[k, i]
+        e[8] = (e[8] + math.pi) % (2.0 * math.pi) - math.pi
+        # smooth switching term per block (Eq. 54)
+        for blk in range(4):
+            nrm = 0.0
+            for i in range(3 * blk, 3 * blk + 3):
+                nrm += e[i] * e[i]
+            nrm = math.sqrt(nrm)
+            for i in range(3 * blk, 3 * blk + 3):
+                v_prev[k, i] = rho[i] * e[i] / (nrm + delta[i])
+        # equivalent injection with the boundary-layer correction, low-pass filtered
+        for i in range(12):
+            inj = v_prev[k, i]
+            if full:
+                for c in range(12):
+                    inj += Inj[i, c] * e[c]
+            else:
+                inj += Inj[i, i] * e[i]
+            u_eq[k, i] += alpha * (inj - u_eq[k, i])
+            e_prev[k, i] = e[i]
+            y_prev[k, i] = y[i]
+        started[k] = True
+        # reconstruction (Eq. 49-53) at the measured attitude: rows vx, vy, vz, p, q, r
+        rb_rates_one(y, Fb, m, g, J, Jinv, mix, kd, kw, rates, R)
+        G6[:, :] = 0.0
+        G6[0, 0] = 1.0
+        G6[1, 1] = 1.0
+        for c in range(4):
+            for i in range(3):
+                G6[i, 2 + c] = -R[i, 2] / m
+                G6[3 + i, 2 + c] = JM[i, c]
+        for i in range(3):
+            b6[i] = u_eq[k, 3 + i]
+            b6[3 + i] = u_eq[k, 9 + i]
+        w = np.linalg.solve(G6, b6)
+        phi_hat[k, 0], phi_hat[k, 1] = w[0], w[1]
+        for c in range(4):
+            f_hat[k, c] = w[2 + c]
+            lam = 1.0 + w[2 + c] / max(Fb[c], fmin)
+            lam_out[j, c] = lam
+            bias_out[j, c] = w[2 + c]
+            # detection and isolation with a held threshold
+            if abs(lam - 1.0) > thr:
+                over[k, c] = min(over[k, c] + dt, hold)
+            else:
+                over[k, c] = max(over[k, c] - dt, 0.0)
+            if over[k, c] >= hold:
+                detected[k, c] = True
+            elif over[k, c] <= 0.0:
+                detected[k, c] = False
+            det_out[j, c] = detected[k, c]
+
+
+class QuadReducedOrderSMO:
+    """Reduced-order SMO fault observer (batched over agents); see the module docstring."""
+
+    order = "reduced"
+    full = False
+
+    def __init__(self, params: QuadParams, dt: float, gains: ObserverGains | None = None,
+                 correct_boundary_layer: bool = True) -> None:  # fmt: skip
+        self.params = params
+        self.dt = dt
+        self.gains = g = gains or ObserverGains()
+        self.correct = correct_boundary_layer
+        self.design = quadrotor_smo_design(params)
+        wm = params.motor_bandwidth
+        self._decay = math.exp(-wm * dt)
+        # average of the first-order response over a step: F_bar = u + (F0 - u) * avg
+        self._avg = (1.0 - self._decay) / (wm * dt)
+        self._rho = np.concatenate([np.full(3, r) for r in g.rho])
+        self._delta = self._rho / g.k_switch
+        self._alpha = dt / (g.lpf_tau + dt)
+        self._model = _model_arrays(params)
+        self._JM = np.linalg.solve(params.inertia_matrix(), params.mixer()[1:])
+        self._Gl, self._Inj = self._linear_terms()
+        if not self.correct:
+            self._Inj = np.zeros((12, 12))
+
+    def _linear_terms(self) -> tuple[np.ndarray, np.ndarray]:
+        """Output-error gain of the estimator and the linear part of the bias-free injection: ``a I`` both
+        (error dynamics ``de = -a e + E f - v``, so ``E f = v + a e`` in steady state)."""
+        a = self.gains.a * np.eye(12)
+        return a, a
+
+    def reset(self, n: int) -> None:
+        self.n = n
+        self.started = np.zeros(n, dtype=np.bool_)
+        self.F = np.zeros((n, 4))
+        self.F_bar = np.zeros((n, 4))
+        self.y_prev = np.zeros((n, 12))
+        self.y_hat = np.zeros((n, 12))
+        self.e = np.zeros((n, 12))
+        self.v = np.zeros((n, 12))
+        self.u_eq = np.zeros((n, 12))
+        self.f_hat = np.zeros((n, 4))
+        self.phi_hat = np.zeros((n, 2))
+        self.over = np.zeros((n, 4))
+        self.detected = np.zeros((n, 4), dtype=np.bool_)
+
+    def update(self, idx, y, u_applied):
+        """Process the measurements ``y`` (k, 12) of agents ``idx`` taken after the commands ``u_applied``
+        (k, 4) [N] were held over the last control step.
+
+        Returns ``(effectiveness_hat, bias_hat [N], detected)``, each (k, 4): ``f_hat`` in multiplicative
+        (``1 + f_hat / F``) and additive form, and the detection/isolation flags.
+        """
+        idx = np.asarray(idx, dtype=np.int64)
+        k = len(idx)
+        lam, bias, det = np.empty((k, 4)), np.empty((k, 4)), np.empty((k, 4), dtype=np.bool_)
+        g = self.gains
+        fmin = 0.05 * self.params.max_thrust
+        _observer_kernel(idx, np.ascontiguousarray(y, dtype=float), np.ascontiguousarray(u_applied, dtype=float),
+                         self.full, self.started, self.F, self.y_prev, self.y_hat, self.e, self.v, self.u_eq,
+                         self.f_hat, self.phi_hat, self.F_bar, self.over, self.detected, self._model, self._JM,
+                         self._Gl, self._Inj, self._rho, self._delta, self._alpha, self._decay, self._avg, self.dt,
+                         g.detect_threshold, g.detect_hold_s, fmin, lam, bias, det)  # fmt: skip
+        return lam, bias, det
+
+
+class QuadFullOrderSMO(QuadReducedOrderSMO):
+    """Full-order SMO baseline: the whole estimate ``x_hat = [y_hat; F_hat]`` is propagated through the nominal
+    nonlinear model at the *estimated* state, corrected by a dense gain ``G_l`` from the observer Riccati
+    equation of the linearisation (its motor rows zero, so the fault is not absorbed into ``F_hat``), plus the
+    smooth switching term on the measured rows (Edwards & Spurgeon's full-order form)."""
+
+    order = "full"
+    full = True
+
+    def _linear_terms(self) -> tuple[np.ndarray, np.ndarray]:
+        A, _, _, _, _ = _linear_model(self.params)
+        Arb = A[4:, 4:]
+        a = self.gains.a
+        P = scipy.linalg.solve_continuous_are(Arb.T, np.eye(12), np.eye(12), np.eye(12) / a**2)
+        L_rb = P * a**2
+        # error dynamics de = (A - L_rb) e + E f - v: in steady state E f = v + (L_rb - A) e
+        return L_rb, L_rb - Arb

@@ -1,0 +1,299 @@
+"""The reference policy's pieces and the results that must hold on the real env (noise on)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+import agents
+import swarm_env
+from agents.allocation import SAT_ALL, SAT_NONE, SAT_YAW, allocate, allocate_one
+from agents.ftc import compensate
+from agents.ismc import IntegralSMC, ISMCGains
+from agents.outer_loop import FormationGains, formation_law
+from agents.quad_observer import QuadReducedOrderSMO, quadrotor_smo_design
+from swarm_env import DesignError, FaultSpec, Limits, QuadParams, SimConfig, SwarmSim
+from swarm_env.formation import forward_lateral
+from swarm_env.leader import LeaderRoute
+
+P = QuadParams()
+
+
+# --------------------------------------------------------------------------- 1. outer loop
+def test_formation_pi_law_converges_on_the_kinematic_model():
+    """Eq. 18 unicycles: the follower driven by (V*, w*) of Eq. 23 drives (e_f, e_l) to zero while the
+    leader drives the paper's route (straight legs, turns in place)."""
+    sched = LeaderRoute(speed=0.1, turn_rate=0.5).schedule()
+    d, dt = 0.2, 0.004
+    gains = FormationGains(kp=(0.8, 0.8), ki=(0.08, 0.08), max_speed=1.0, max_turn_rate=2.0)
+    offset = np.array([-0.3, 0.25])
+    x, y, psi = 0.6, 0.9, 1.0  # far from the slot
+    integ = np.zeros(2)
+    errs, e_log, i_log = [], [], []
+    for k in range(int(60 / dt)):
+        L = sched.evaluate(k * dt)
+        f, l = forward_lateral(x, y, psi, L["x"], L["y"], L["psi"], d)
+        e = np.array([f - offset[0], l - offset[1]], dtype=float).ravel()
+        integ += e * dt
+        v, w = formation_law(e, integ, f, l, psi, L["psi"], L["speed"], L["omega"], d, gains)
+        v, w = float(v), float(w)
+        x += v * math.cos(psi) * dt
+        y += v * math.sin(psi) * dt
+        psi += w * dt
+        errs.append(np.hypot(*e))
+        e_log.append(e)
+        i_log.append(integ.copy())
+    errs = np.array(errs)
+    assert errs[0] > 0.5
+    assert errs[int(40 / dt) :].max() < 5e-3  # converged and kept through the leader's turns
+    assert errs[-1] < 1e-3
+    # once the commands leave saturation the errors follow Eq. 24, de = -(K_P e + K_I int(e)), exactly
+    k0 = int(10 / dt)
+    e, integ = e_log[k0].copy(), i_log[k0].copy()
+    kp, ki = np.array(gains.kp), np.array(gains.ki)
+    worst = 0.0
+    for k in range(k0, len(e_log) - 1):
+        e = e + dt * (-kp * e - ki * integ)
+        integ = integ + e * dt
+        worst = max(worst, float(np.abs(e - e_log[k + 1]).max()))
+    assert worst < 2e-3
+
+
+def test_formation_law_needs_a_nonzero_control_offset():
+    with pytest.raises(DesignError, match=r"singular for a control-point offset d = 0"):
+        formation_law(np.zeros(2), np.zeros(2), 0.0, 0.0, 0.0, 0.0, 0.1, 0.0, 0.0, FormationGains())
+    env = swarm_env.parallel_env("nominal", formation=swarm_env.Formation(control_offset=0.0))
+    with pytest.raises(DesignError, match=r"needs d != 0"):
+        agents.make("smo_ftc", env)
+
+
+# --------------------------------------------------------------------------- 2. inner loop
+def test_ismc_lyapunov_derivative_is_negative_outside_the_boundary_layer():
+    """Eq. 28-31 along a simulated step response of all four channels (true nonlinear model, motor lag)."""
+    sim = SwarmSim(SimConfig(num_followers=1, limits=Limits(arena_half_size=50.0)), 1)
+    sim.reset(seed=0)
+    ctl = IntegralSMC(P, 0.02)
+    ctl.reset(1)
+    psi0 = float(sim.state[0, 0, 8])
+    y_ref = np.array([[0.7, 0.0, 0.0, psi0]])
+    S_log = []
+    step_at = 25
+    for k in range(150):
+        if k == step_at:
+            y_ref = np.array([[0.9, 0.08, -0.08, psi0 + 0.3]])
+        m = sim.measurements[0]
+        S, wrench = ctl(np.array([0]), m[:, 0:3], m[:, 3:6], m[:, 6:9], m[:, 9:12], y_ref, np.zeros((1, 4)),
+                        np.zeros(1, dtype=int))  # fmt: skip
+        sim.step(allocate(wrench[:, 0], wrench[:, 1:], P)[None])
+        S_log.append(S[0].copy())
+    assert sim.alive.all()
+    S = np.array(S_log)
+    V = 0.5 * S**2
+    Vdot = np.diff(V, axis=0) / 0.02
+    phi = np.array(ISMCGains().phi)
+    outside = np.abs(S[:-1]) > phi
+    outside[step_at - 1 : step_at + 1] = False  # the reference jump itself is not part of the dynamics
+    assert outside.sum(axis=0).min() >= 3  # every channel left its layer after the step
+    assert np.all(Vdot[outside] < 0)
+    # and it tracks: back inside the layer and at the references
+    assert np.all(np.abs(S[-1]) < phi)
+    np.testing.assert_allclose(sim.measurements[0, 0, [6, 7]], [0.08, -0.08], atol=5e-3)
+    assert -sim.state[0, 0, 2] == pytest.approx(0.9, abs=0.01)
+
+
+# --------------------------------------------------------------------------- allocation and compensation
+def test_allocation_meets_the_wrench_and_keeps_priorities():
+    Minv, M = P.mixer_inverse(), P.mixer()
+    out = np.empty(4)
+    lo, hi = np.zeros(4), np.full(4, P.max_thrust)
+    assert allocate_one(14.0, 0.05, -0.03, 0.01, Minv, lo, hi, out) == SAT_NONE
+    np.testing.assert_allclose(M @ out, [14.0, 0.05, -0.03, 0.01], atol=1e-12)
+    # too much yaw: thrust and roll/pitch exact, yaw limited
+    assert allocate_one(14.0, 0.05, -0.03, 0.5, Minv, lo, hi, out) == SAT_YAW
+    w = M @ out
+    np.testing.assert_allclose(w[:3], [14.0, 0.05, -0.03], atol=1e-12)
+    assert 0 < w[3] < 0.5 and out.min() >= 0 and out.max() <= P.max_thrust + 1e-12
+    # a weak rear motor (max 3.6 N produced): altitude held by the others, yaw given up
+    hi_weak = hi.copy()
+    hi_weak[0] = 3.6
+    assert allocate_one(P.weight + 1.0, 0.0, -0.2, 0.0, Minv, lo, hi_weak, out) in (SAT_NONE, SAT_YAW)
+    np.testing.assert_allclose((M @ out)[:3], [P.weight + 1.0, 0.0, -0.2], atol=1e-9)
+    assert out[0] <= 3.6 + 1e-12
+    # infeasible thrust: attitude kept, thrust reduced
+    assert allocate_one(30.0, 0.1, 0.0, 0.0, Minv, lo, hi, out) == SAT_ALL
+    np.testing.assert_allclose((M @ out)[1:3], [0.1, 0.0], atol=1e-9)
+
+
+def test_compensation_restores_the_desired_thrust():
+    F_des = np.array([[3.0, 3.5, 3.4, 3.2]])
+    lam = np.array([[0.6, 1.0, 1.05, 1.0]])
+    bias = np.array([[0.0, 0.0, 0.0, -0.3]])
+    active = np.array([[True, False, True, True]])
+    cmd = compensate(F_des, lam, bias, active, P.max_thrust)
+    produced = np.where(active, lam * cmd + bias, cmd)
+    np.testing.assert_allclose(produced, F_des)
+
+
+# --------------------------------------------------------------------------- 6. the quadrotor observer design
+def test_quadrotor_observer_design_conditions():
+    dsg = quadrotor_smo_design(P)
+    assert (dsg.n, dsg.p, dsg.q_d, dsg.q_f) == (16, 12, 2, 4)
+    np.testing.assert_allclose(np.sort(dsg.zeros.real), [-P.motor_bandwidth] * 4)  # minimum phase
+    np.testing.assert_allclose(dsg.K, 0.0)  # the motor states do not reach the fault-free outputs
+    np.testing.assert_allclose(np.linalg.eigvals(dsg.A_z).real, -P.motor_bandwidth)
+    assert dsg.theorem1_margin > 0
+    # measuring only height and attitude (no rates) breaks the rank condition
+    from agents.quad_observer import _linear_model
+
+    A, B, C, D, E = _linear_model(P)
+    C_few = C[[2, 6, 7, 8]]  # z, phi, theta, psi
+    with pytest.raises(DesignError, match=r"rank condition"):
+        from agents.smo import design_reduced_order_smo
+
+        design_reduced_order_smo(A, C_few, E=E)
+
+
+def _fly(policy: str, scenario: str, seed: int = 0, **overrides):
+    env = swarm_env.parallel_env(scenario, **overrides)
+    pol = agents.make(policy, env)
+    obs, infos = env.reset(seed=seed)
+    pol.reset(seed=seed)
+    log = []
+    while env.agents:
+        obs, _, _, _, infos = env.step(pol.act({a: obs[a] for a in env.agents}, infos))
+        row = {a: dict(info=infos[a], diag=pol.diagnostics().get(a)) for a in infos}
+        log.append(row)
+    return env, log
+
+
+def _series(log, agent, key):
+    return np.array([row[agent]["info"][key] if key in row[agent]["info"] else np.nan for row in log if agent in row])
+
+
+def test_boundary_layer_correction_on_the_quadrotor_observer():
+    """The smooth injection alone underestimates a 10 % loss by k / (k + a) (40/50 = 80 %); the linear term
+    removes the bias."""
+    res = {}
+    for correct in (False, True):
+        env = swarm_env.parallel_env("paper_single_fault", faults=(FaultSpec(0, "rear", "loss_of_effectiveness", 2.0,
+                                                                              0.9),), sensor_noise=None)  # fmt: skip
+        pol = agents.make("nominal", env)
+        obs_ = QuadReducedOrderSMO(P, 0.02, correct_boundary_layer=correct)
+        obs_.reset(2)
+        obs, infos = env.reset(seed=0)
+        est = []
+        for _ in range(250):
+            o = np.stack([obs[a] for a in env.agents])
+            lam, _, _ = obs_.update(np.arange(2), o[:, :12], (o[:, 24:28] + 1) * 3.0)
+            est.append(lam[0, 0])
+            obs, *_ = env.step(pol.act(obs))
+        res[correct] = np.mean(est[-50:])
+    assert res[True] == pytest.approx(0.9, abs=0.005)
+    assert 1 - res[False] == pytest.approx(0.1 * 40 / 50, abs=0.005)
+
+
+# --------------------------------------------------------------------------- results on the real env
+def test_paper_single_fault_estimate_isolation_height_and_formation():
+    env, log = _fly("smo_ftc", "paper_single_fault")
+    t = np.array([row["uav_0"]["info"]["time_s"] for row in log])
+    lam = np.array([row["uav_0"]["diag"]["effectiveness_hat"] for row in log])
+    det = np.array([row["uav_0"]["diag"]["fault_detected"] for row in log])
+    eh = np.array([row["uav_0"]["info"]["formation_error"][2] for row in log])
+    ef = np.array([np.hypot(*row["uav_0"]["info"]["formation_error"][:2]) for row in log])
+    assert len(t) == 4500 and all(log[-1][a]["info"]["status"] == "ok" for a in ("uav_0", "uav_1"))
+    assert np.abs(lam[t >= 37.0, 0] - 0.9).max() < 0.03  # within 0.03 of 0.9 by 2 s after onset
+    assert np.abs(lam[t >= 1.0, 1:] - 1.0).max() < 0.03  # healthy motors stay within 0.03 of 1
+    assert not det[t < 35.0].any() and det[t >= 36.0, 0].all() and not det[:, 1:].any()  # isolated, no false alarm
+    assert np.abs(eh).max() < 0.05  # height within 5 cm of 0.7 m
+    assert ef[(t > 40) & (t < 90)].mean() < 0.03  # the follower rejoins the formation
+
+
+def test_paper_dual_fault_both_faults_estimated_and_isolated():
+    env, log = _fly("smo_ftc", "paper_dual_fault")
+    t = np.array([row["uav_0"]["info"]["time_s"] for row in log])
+    lam = np.array([row["uav_0"]["diag"]["effectiveness_hat"] for row in log])
+    det = np.array([row["uav_0"]["diag"]["fault_detected"] for row in log])
+    assert np.abs(lam[t >= 37.0, 0] - 0.9).max() < 0.03
+    assert np.abs(lam[t >= 51.0, 3] - 1.05).max() < 0.03
+    assert np.abs(lam[t >= 1.0][:, [1, 2]] - 1.0).max() < 0.03
+    assert det[t >= 36.0, 0].all() and det[t >= 50.0, 3].all()
+    assert not det[t < 49.0, 3].any() and not det[:, 1].any() and not det[:, 2].any()
+    assert all(log[-1][a]["info"]["status"] == "ok" for a in ("uav_0", "uav_1"))
+
+
+def _post_fault_errors(policy: str, seed: int):
+    # 40 % loss of the rear motor in the middle of the looping route, sensor noise on: near the physical
+    # limit (at hover each motor carries 57 % of F_max; above ~43 % loss there is no authority left)
+    fault = (FaultSpec(0, "rear", "loss_of_effectiveness", 10.0, 0.6),)
+    env, log = _fly(policy, "nominal", seed=seed, faults=fault, episode_seconds=25.0)
+    t = _series(log, "uav_0", "time_s")
+    fe = np.array([row["uav_0"]["info"]["formation_error"] for row in log if "uav_0" in row])
+    post = (t > 10.0) & (t <= 16.0)
+    return (float(np.sqrt(np.mean(fe[post, 0] ** 2 + fe[post, 1] ** 2))), float(np.abs(fe[post, 2]).max()),
+            log[-1]["uav_0"]["info"]["status"], len(t))  # fmt: skip
+
+
+def test_smo_ftc_beats_the_uncompensated_cascade_and_survives_40_percent_loss():
+    for seed in (0, 1):
+        f_smo, h_smo, status, steps = _post_fault_errors("smo_ftc", seed)
+        f_nom, h_nom, _, _ = _post_fault_errors("nominal", seed)
+        assert status == "ok" and steps == 1250  # survives the 40 % loss to the end of the episode
+        assert f_smo < f_nom and h_smo < h_nom
+        assert h_smo < 0.08
+
+
+def test_policy_interface_and_diagnostics():
+    env = swarm_env.parallel_env("random_faults", num_followers=3, param_uncertainty=True)
+    assert set(agents.POLICIES) == {"smo_ftc", "nominal", "pid", "oracle_ftc", "smo_ftc_full_order"}
+    with pytest.raises(swarm_env.ConfigError, match=r"unknown policy 'smc'; valid policies are smo_ftc"):
+        agents.make("smc", env)
+    with pytest.raises(swarm_env.ConfigError, match=r"unknown parameter\(s\) \['gain'\]"):
+        agents.make("smo_ftc", env, gain=3)
+    for name in agents.POLICIES:
+        pol = agents.make(name, env)
+        assert pol.params is env.params  # the nominal model, never the perturbed true one
+        obs, infos = env.reset(seed=3)
+        pol.reset(seed=3)
+        for k in range(30):
+            live = {a: obs[a] for a in env.agents if not (k > 10 and a == "uav_1")}  # uav_1 "leaves"
+            act = pol.act(live, infos)
+            assert set(act) == set(live)
+            for v in act.values():
+                assert v.shape == (4,) and v.dtype == np.float32 and np.all(np.abs(v) <= 1)
+            act.update({a: np.zeros(4, np.float32) for a in env.agents if a not in act})
+            obs, _, _, _, infos = env.step(act)
+        if name in ("smo_ftc", "smo_ftc_full_order", "oracle_ftc"):
+            d = pol.diagnostics()
+            assert set(d) == set(env.possible_agents)
+            for a in d:
+                assert d[a]["effectiveness_hat"].shape == (4,) and d[a]["bias_hat"].shape == (4,)
+                assert d[a]["fault_detected"].dtype == bool
+    oracle = agents.make("oracle_ftc", env)
+    obs, _ = env.reset(seed=0)
+    with pytest.raises(swarm_env.ConfigError, match=r"reads the true fault from infos"):
+        oracle.act(obs)
+
+
+def test_residual_action_mode_with_zero_action_flies_the_reference_policy():
+    env = swarm_env.parallel_env("paper_dual_fault", action_mode="residual", episode_seconds=40.0)
+    ref_env = swarm_env.parallel_env("paper_dual_fault", episode_seconds=40.0)
+    ref = agents.make("smo_ftc", ref_env)
+    o1, _ = env.reset(seed=5)
+    o2, _ = ref_env.reset(seed=5)
+    ref.reset(seed=5)
+    for _ in range(2000):
+        np.testing.assert_allclose(np.stack(list(o1.values())), np.stack(list(o2.values())), atol=1e-5)
+        o1, *_ = env.step({a: np.zeros(4, np.float32) for a in env.agents})
+        o2, *_ = ref_env.step(ref.act(o2))
+        if not env.agents:
+            break
+    assert env.sim.time[0] == pytest.approx(40.0)
+    # a residual moves the command by at most residual_scale * F_max
+    env.reset(seed=5)
+    _, _, _, _, i_zero = env.step({a: np.zeros(4, np.float32) for a in env.agents})
+    env.reset(seed=5)
+    _, _, _, _, i_push = env.step({a: np.ones(4, np.float32) for a in env.agents})
+    delta = i_push["uav_0"]["thrust_command"] - i_zero["uav_0"]["thrust_command"]
+    assert np.all(delta <= 0.2 * P.max_thrust + 1e-9) and np.all(delta > 0)
