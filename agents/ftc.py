@@ -73,7 +73,7 @@ def compensate(F_eff, lam_hat, bias_hat, active, fmax: float, lam_min: float = 0
 
 @nb.njit(cache=True)
 def _cascade_kernel(idx, obs, cols, lam, bias, active, d, dt, fg, f_int, f_psi, f_init, ig, ilim, i_int, i_started,
-                    saturated, m, g, J, kw, Minv, fmax, cmd_out, S_out, Fdes_out, vw_out):  # fmt: skip
+                    saturated, m, g, J, kw, Minv, fmax, cmd_out, S_out, Fdes_out, vw_out, yref_out):  # fmt: skip
     p0, v0, a0, r0, e0, lp0, lh0, ls0, lw0, s0 = cols
     y_ref = np.empty(4)
     dy_ref = np.zeros(4)
@@ -104,6 +104,8 @@ def _cascade_kernel(idx, obs, cols, lam, bias, active, d, dt, fg, f_int, f_psi, 
         compensate_one(Fdes_out[j], lam[j], bias[j], active[j], fmax, 0.2, cmd_out[j])
         vw_out[j, 0] = vs
         vw_out[j, 1] = ws
+        for c in range(4):
+            yref_out[j, c] = y_ref[c]
 
 
 class FTCCascade(Policy):
@@ -138,13 +140,21 @@ class FTCCascade(Policy):
     def _act(self, idx, obs, infos, names):
         lam, bias, active = self._fault_estimate(idx, obs, infos, names)
         k = len(idx)
-        cmd, S, F_des, vw = np.empty((k, 4)), np.empty((k, 4)), np.empty((k, 4)), np.empty((k, 2))
+        cmd, S, F_des, vw, y_ref = (
+            np.empty((k, 4)),
+            np.empty((k, 4)),
+            np.empty((k, 4)),
+            np.empty((k, 2)),
+            np.empty((k, 4)),
+        )
         m, g, J, kw, Minv = self._model
         _cascade_kernel(idx, obs, _COLS, lam, bias, active, self.d, self.dt, self.outer.vector, self.outer.integral,
                         self.outer.psi_ref, self.outer.initialized, self.ismc.G, self.ismc.gains.integral_limit,
                         self.ismc.integral, self.ismc.started, self.saturated, m, g, J, kw, Minv, self.fmax, cmd, S,
-                        F_des, vw)  # fmt: skip
-        self.last = {"S": S, "F_des": F_des, "v_star": vw[:, 0], "w_star": vw[:, 1]}
+                        F_des, vw, y_ref)  # fmt: skip
+        # the last step's internals, rows in the order of the agents acted for (``names``)
+        self.last = {"agents": list(names), "S": S, "F_des": F_des, "v_star": vw[:, 0], "w_star": vw[:, 1],
+                     "y_ref": y_ref}  # fmt: skip
         return cmd
 
     def _fault_estimate(self, idx, obs, infos, names):

@@ -129,7 +129,61 @@ def bench_env(seconds: float, repeats: int, emit) -> None:
         emit(dict(bench="env", followers=n, env_steps_per_s=rate, agent_steps_per_s=rate * per_step))
 
 
-SECTIONS = {"core": bench_core, "env": bench_env}
+def bench_policy(seconds: float, repeats: int, emit) -> None:
+    import agents
+    import swarm_env
+    from agents.quad_observer import QuadFullOrderSMO, QuadReducedOrderSMO
+
+    print("\n== policies: policy.act() per agent-step (recorded observations of paper_dual_fault / large_swarm) ==")
+    print(f"{'policy':>20} {'2 followers [us]':>17} {'16 followers [us]':>18}")
+    recorded = {}
+    for n, scenario in ((2, "paper_dual_fault"), (16, "large_swarm")):
+        env = swarm_env.parallel_env(scenario)
+        pid = agents.make("pid", env)
+        obs, infos = env.reset(seed=0)
+        frames = []
+        for _ in range(200):
+            frames.append((obs, infos))
+            obs, _, _, _, infos = env.step(pid.act(obs))
+        recorded[n] = (env, frames)
+    for name in agents.POLICIES:
+        cost = {}
+        for n, (env, frames) in recorded.items():
+            pol = agents.make(name, env)
+            pol.reset()
+            i = [0]
+
+            def work(pol=pol, frames=frames, i=i, n=n) -> int:
+                o, inf = frames[i[0] % len(frames)]
+                pol.act(o, inf)
+                i[0] += 1
+                return n
+
+            cost[n] = 1e6 / _timed(work, seconds / 2, repeats)
+        print(f"{name:>20} {cost[2]:>17.1f} {cost[16]:>18.1f}")
+        emit(dict(bench="policy", policy=name, us_per_agent_step_2=cost[2], us_per_agent_step_16=cost[16]))
+    # the observers alone: reduced vs full order, one update per agent
+    print("observer update alone (SMO step, reconstruction, detection), per agent:")
+    env, frames = recorded[16]
+    p = env.params
+    for cls in (QuadReducedOrderSMO, QuadFullOrderSMO):
+        for batch in (2, 64):
+            ob = cls(p, env.sim.control_dt)
+            ob.reset(batch)
+            idx = np.arange(batch)
+            y = np.tile(np.stack(list(frames[50][0].values()))[:, :12], (batch // 16 + 1, 1))[:batch]
+            u = np.full((batch, 4), p.hover_thrust)
+
+            def work(ob=ob, idx=idx, y=y, u=u, batch=batch) -> int:
+                ob.update(idx, y, u)
+                return batch
+
+            us = 1e6 / _timed(work, seconds / 2, repeats)
+            print(f"{cls.order:>8} order, batch {batch:>3}: {us:6.2f} us per agent")
+            emit(dict(bench="observer", order=cls.order, batch=batch, us_per_agent=us))
+
+
+SECTIONS = {"core": bench_core, "env": bench_env, "policy": bench_policy}
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -1,0 +1,129 @@
+"""The paper's experiments reproduced: figures in the spirit of Fig. 4-15 (PNG).
+
+For each experiment (``paper_single_fault``: Fig. 4-9; ``paper_dual_fault``: Fig. 10-15) and the faulty
+follower ``uav_0`` (the paper's Qball-X4): pitch, roll and height tracking (actual vs reference), the
+fault estimate vs the truth, the four motor commands (percent of full thrust), and the top view of the
+formation with the fault onsets marked.
+
+    python -m baselines.paper --out results/paper          # runs smo_ftc (and nominal for comparison)
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+
+from swarm_env import MOTOR_NAMES
+
+from .evaluate import Trace, rollout
+
+EXPERIMENTS = {"paper_single_fault": "single", "paper_dual_fault": "dual"}
+FIGURES = ("pitch", "roll", "height", "fault_estimate", "motor_commands", "top_view")
+
+
+def _onsets(tr: Trace):
+    return sorted({s.onset_s for s in tr.fault_specs})
+
+
+def _mark(ax, tr: Trace):
+    for t0 in _onsets(tr):
+        ax.axvline(t0, color="r", lw=0.8, ls="--")
+
+
+def figures(tr: Trace, out: Path, prefix: str, compare: Trace | None = None) -> list[Path]:
+    """Write the six figures of one experiment; ``compare`` (e.g. the nominal cascade) is overlaid dashed."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out.mkdir(parents=True, exist_ok=True)
+    t = tr.time
+    v = 0  # the faulty follower (Qball-X4)
+    paths = []
+
+    def save(fig, name):
+        path = out / f"{prefix}_{name}.png"
+        fig.tight_layout()
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+        paths.append(path)
+
+    for name, col, ref_col, label in (("pitch", 7, 2, "pitch angle"), ("roll", 6, 1, "roll angle")):
+        fig, ax = plt.subplots(figsize=(7, 3.2))
+        ax.plot(t, np.degrees(tr.y_ref[:, v, ref_col]), color="0.4", lw=1, label="reference")
+        ax.plot(t, np.degrees(tr.state[:, v, col]), color="tab:blue", lw=1, label=f"{tr.policy}")
+        if compare is not None:
+            ax.plot(compare.time, np.degrees(compare.state[:, v, col]), color="tab:orange", lw=0.8, ls="--",
+                    label=compare.policy)  # fmt: skip
+        _mark(ax, tr)
+        ax.set(xlabel="time [s]", ylabel=f"{label} [deg]", title=f"{label} tracking, uav_0 ({prefix} fault)")
+        ax.legend(loc="upper right", fontsize=8)
+        save(fig, name)
+
+    fig, ax = plt.subplots(figsize=(7, 3.2))
+    ax.plot(t, tr.y_ref[:, v, 0], color="0.4", lw=1, label="reference")
+    ax.plot(t, -tr.state[:, v, 2], color="tab:blue", lw=1, label=tr.policy)
+    if compare is not None:
+        ax.plot(compare.time, -compare.state[:, v, 2], color="tab:orange", lw=0.8, ls="--", label=compare.policy)
+    _mark(ax, tr)
+    ax.set(xlabel="time [s]", ylabel="height [m]", title=f"height tracking, uav_0 ({prefix} fault)")
+    ax.legend(loc="lower right", fontsize=8)
+    save(fig, "height")
+
+    faulty = sorted({s.motor for s in tr.fault_specs if s.vehicle == v})
+    fig, axes = plt.subplots(len(faulty), 1, figsize=(7, 2.6 * len(faulty)), squeeze=False)
+    for ax, m in zip(axes[:, 0], faulty, strict=True):
+        ax.plot(t, tr.lam_true[:, v, m], color="k", lw=1.2, label="true effectiveness")
+        ax.plot(t, tr.lam_hat[:, v, m], color="tab:blue", lw=0.8, label="SMO estimate")
+        _mark(ax, tr)
+        ax.set(ylabel=f"{MOTOR_NAMES[m]} (u{m + 1})", ylim=(0.8, 1.15))
+        ax.legend(loc="lower left", fontsize=8)
+    axes[0, 0].set_title(f"fault estimation, uav_0 ({prefix} fault)")
+    axes[-1, 0].set_xlabel("time [s]")
+    save(fig, "fault_estimate")
+
+    fmax = tr.config.vehicle.max_thrust
+    fig, axes = plt.subplots(2, 2, figsize=(9, 5), sharex=True)
+    for m, ax in enumerate(axes.ravel()):
+        ax.plot(t, 100 * tr.command[:, v, m] / fmax, color="tab:blue", lw=0.6)
+        _mark(ax, tr)
+        ax.set(title=f"{'abcd'[m]}) u{m + 1} ({MOTOR_NAMES[m]})", ylabel="command [% of full thrust]")
+    for ax in axes[1]:
+        ax.set_xlabel("time [s]")
+    save(fig, "motor_commands")
+
+    fig, ax = plt.subplots(figsize=(6, 6))
+    ax.plot(tr.leader[:, 0], tr.leader[:, 1], "k-", lw=1.5, label="leader")
+    for i, a in enumerate(tr.agents):
+        ax.plot(tr.state[:, i, 0], tr.state[:, i, 1], lw=1, label=a + (" (faulty)" if i == v else ""))
+        ax.plot(tr.state[0, i, 0], tr.state[0, i, 1], "o", color=f"C{i}")
+    for t0 in _onsets(tr):
+        k = min(np.searchsorted(t, t0), t.size - 1)
+        ax.plot(*tr.state[k, v, :2], "rx", ms=10, mew=2)
+        ax.annotate(f"{t0:.0f} s", tr.state[k, v, :2], textcoords="offset points", xytext=(6, 6), color="r")
+    ax.set(xlabel="x [m]", ylabel="y [m]", title=f"top view ({prefix} fault), seen from above (z down)")
+    ax.set_aspect("equal")
+    ax.invert_yaxis()
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    save(fig, "top_view")
+    return paths
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--out", type=Path, default=Path("results/paper"))
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args(argv)
+    for scenario, prefix in EXPERIMENTS.items():
+        tr = rollout("smo_ftc", scenario, seed=args.seed)
+        ref = rollout("nominal", scenario, seed=args.seed)
+        for p in figures(tr, args.out, prefix, compare=ref):
+            print(f"wrote {p}")
+
+
+if __name__ == "__main__":
+    main()
