@@ -27,6 +27,7 @@ import numba as nb
 import numpy as np
 import scipy.linalg
 
+from swarm_env.dynamics import rotation
 from swarm_env.params import QuadParams
 
 from .smo import SMODesign, design_reduced_order_smo
@@ -63,12 +64,12 @@ def quadrotor_smo_design(params: QuadParams, gamma_fault: float | None = None, g
 def rb_rates_one(y, F, m, g, J, Jinv, mix, kd, kw, out, R):
     """Nominal model ``dy/dt`` of one vehicle into ``out`` (12,) at measured state ``y`` (12,) with motor
     thrusts ``F`` (4,); the body->ground rotation goes into ``R`` (3, 3)."""
-    phi, theta, psi = y[6], y[7], y[8]
+    phi, theta = y[6], y[7]
     sf, cf, st, ct = math.sin(phi), math.cos(phi), math.sin(theta), math.cos(theta)
-    sp, cp = math.sin(psi), math.cos(psi)
-    R[0, 0], R[0, 1], R[0, 2] = ct * cp, sf * st * cp - cf * sp, cf * st * cp + sf * sp
-    R[1, 0], R[1, 1], R[1, 2] = ct * sp, sf * st * sp + cf * cp, cf * st * sp - sf * cp
-    R[2, 0], R[2, 1], R[2, 2] = -st, sf * ct, cf * ct
+    r = rotation(phi, theta, y[8])
+    for i in range(3):
+        for j in range(3):
+            R[i, j] = r[3 * i + j]
     T = F[0] + F[1] + F[2] + F[3]
     M = np.zeros(3)
     for i in range(3):

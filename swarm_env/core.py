@@ -27,9 +27,9 @@ import numpy as np
 
 from . import dynamics
 from .config import SimConfig
-from .dynamics import STATUS_ARENA, STATUS_COLLISION, STATUS_NAMES, STATUS_TILT, sincos
+from .dynamics import STATUS_ARENA, STATUS_COLLISION, STATUS_NAMES, STATUS_TILT, rotation, sincos
 from .errors import ActionError, ConfigError, NotResetError
-from .faults import FAULT_KINDS, INTERMITTENT, FaultArrays, FaultProcess, sample_faults
+from .faults import FAULT_KINDS, HARD_OVER, INTERMITTENT, FaultArrays, FaultProcess, sample_faults
 from .leader import leader_eval
 from .rng import RandomStreams, seed_sequences
 
@@ -186,16 +186,14 @@ def _post_env(e, steps, control_hz, N, state, alive, status, sched, limits, form
         ferr_out[b, 1] = l - offsets[n, 1]
         ferr_out[b, 2] = -s[2] - lh
         # measurements: ground-frame velocity from the body velocity
-        sph, cph = sincos(s[6])
-        sth, cth = sincos(s[7])
-        sps, cps = sincos(s[8])
+        r11, r12, r13, r21, r22, r23, r31, r32, r33 = rotation(s[6], s[7], s[8])
         u, v, w = s[3], s[4], s[5]
         meas_out[b, 0] = s[0]
         meas_out[b, 1] = s[1]
         meas_out[b, 2] = s[2]
-        meas_out[b, 3] = cth * cps * u + (sph * sth * cps - cph * sps) * v + (cph * sth * cps + sph * sps) * w
-        meas_out[b, 4] = cth * sps * u + (sph * sth * sps + cph * cps) * v + (cph * sth * sps - sph * cps) * w
-        meas_out[b, 5] = -sth * u + sph * cth * v + cph * cth * w
+        meas_out[b, 3] = r11 * u + r12 * v + r13 * w
+        meas_out[b, 4] = r21 * u + r22 * v + r23 * w
+        meas_out[b, 5] = r31 * u + r32 * v + r33 * w
         for j in range(6, 12):
             meas_out[b, j] = s[j]
         if noise_on:
@@ -350,6 +348,31 @@ class SwarmSim:
         self._leader = np.zeros((E, 9))
         self._seeded = np.zeros(E, dtype=bool)
         self._fault_specs: list[tuple] = [() for _ in range(E)]
+        # what every reset starts from: hovering at the formation height, facing the leader's heading, at the
+        # configured start positions or the formation slots; a fixed fault schedule as a template
+        sched = self.schedule
+        psi0 = float(sched.psi0[0])
+        if config.formation.start_positions is not None:
+            xy = np.array(config.formation.start_positions, dtype=float)
+        else:
+            xy = config.formation.slot_positions(N, np.array([sched.x0[0], sched.y0[0]]), psi0)
+        init = np.zeros((N, 16))
+        init[:, 0:2] = xy
+        init[:, 2] = -sched.height
+        init[:, 8] = psi0
+        init[:, 12:16] = p.hover_thrust
+        self._initial_state = init
+        self._nominal_vector = p.as_vector()
+        self._fault_template = {}
+        self._hard_over_specs = []
+        if not isinstance(config.faults, FaultProcess):
+            self._hard_over_specs = [spec for spec in config.faults or () if spec.code == HARD_OVER]
+            tmpl = FaultArrays.empty(1, N)
+            for spec in config.faults or ():
+                tmpl.set_fault(0, spec, self.control_dt, p.max_thrust, 1.0)
+            self._fault_template = {k: getattr(tmpl, k)[0] for k in
+                                    ("kind", "lam", "bias", "onset", "inv_ramp", "a0", "gate", "stuck", "magnitude",
+                                     "p_off", "p_on")}  # fmt: skip
 
         self._make_views()
         self._parallel = B >= _PARALLEL_MIN_VEHICLES and nb.get_num_threads() > 1
@@ -405,55 +428,48 @@ class SwarmSim:
         cfg = self.config
         N = self.num_followers
         p = self.params
-        nominal = p.as_vector()
-        sched = self.schedule
-        psi0 = float(sched.psi0[0])
-        start_xy = np.array([sched.x0[0], sched.y0[0]])
+        E = self.num_envs
+        # the parts common to every env, vectorised over the reset envs
+        state = self._state.reshape(E, N, 16)
+        state[ids] = self._initial_state
+        self._cmd.reshape(E, N, 4)[ids] = p.hover_thrust
+        self._alive.reshape(E, N)[ids] = True
+        self._status.reshape(E, N)[ids] = 0
+        self._stamp.reshape(E, N)[ids] = 0.0
+        self._steps[ids] = 0
+        self._vparams.reshape(E, N, -1)[ids] = self._nominal_vector
+        self._wind.reshape(E, N, 3)[ids] = self._wind_mean
+        self._gyro_bias.reshape(E, N, 3)[ids] = 0.0
+        scheduled = not isinstance(cfg.faults, FaultProcess)
+        if scheduled:
+            for name, template in self._fault_template.items():
+                getattr(self._faults, name)[ids] = template
+        # per-env draws, each from the env's own episode generator, in a fixed order
+        jitter = cfg.formation.start_jitter
         for e in ids:
             rng = self._streams.episode[e]
             sl = slice(e * N, (e + 1) * N)
-            # true parameters
             if cfg.param_uncertainty is not None:
-                self._vparams[sl] = cfg.param_uncertainty.sample(nominal, rng, N)
-            else:
-                self._vparams[sl] = nominal
-            # faults
-            self._faults.clear_env(e)
-            if isinstance(cfg.faults, FaultProcess):
-                specs = sample_faults(cfg.faults, N, rng)
-            else:
+                self._vparams[sl] = cfg.param_uncertainty.sample(self._nominal_vector, rng, N)
+            if scheduled:
                 specs = cfg.faults or ()
-            for spec in specs:
-                gain = self._vparams[e * N + spec.vehicle, 5 + spec.motor]
-                self._faults.set_fault(e, spec, self.control_dt, p.max_thrust, gain)
-            self._fault_specs[e] = tuple(specs)
-            # initial state: hovering at the formation height, facing the leader's heading
-            if cfg.formation.start_positions is not None:
-                xy = np.array(cfg.formation.start_positions, dtype=float)
+                for spec in self._hard_over_specs:  # a hard-over motor is pinned at its own (true) maximum
+                    gain = self._vparams[e * N + spec.vehicle, 5 + spec.motor]
+                    self._faults.bias[e, spec.vehicle, spec.motor] = p.max_thrust * gain
             else:
-                xy = cfg.formation.slot_positions(N, start_xy, psi0)
-            if cfg.formation.start_jitter > 0:
-                xy = xy + rng.uniform(-cfg.formation.start_jitter, cfg.formation.start_jitter, (N, 2))
-            st = self._state[sl]
-            st[:] = 0.0
-            st[:, 0:2] = xy
-            st[:, 2] = -sched.height
-            st[:, 8] = psi0
-            st[:, 12:16] = p.hover_thrust
-            self._cmd[sl] = p.hover_thrust
-            self._alive[sl] = True
-            self._status[sl] = 0
-            self._stamp[sl] = 0.0
+                self._faults.clear_env(e)
+                specs = sample_faults(cfg.faults, N, rng)
+                for spec in specs:
+                    gain = self._vparams[e * N + spec.vehicle, 5 + spec.motor]
+                    self._faults.set_fault(e, spec, self.control_dt, p.max_thrust, gain)
+            self._fault_specs[e] = tuple(specs)
+            if jitter > 0:
+                self._state[sl, 0:2] += rng.uniform(-jitter, jitter, (N, 2))
             if self._turb_on:
                 self._turb_x[sl] = rng.standard_normal((N, 5)) @ self._dryden.stationary_chol.T
                 self._wind[sl] = self._wind_mean + self._turb_x[sl] @ self._G.T
-            else:
-                self._wind[sl] = self._wind_mean
             if cfg.sensor_noise is not None:
                 self._gyro_bias[sl] = rng.normal(0.0, cfg.sensor_noise.gyro_bias_std, (N, 3))
-            else:
-                self._gyro_bias[sl] = 0.0
-            self._steps[e] = 0
         mask = np.zeros(self.num_envs, dtype=np.bool_)
         mask[ids] = True
         self._streams.refill()

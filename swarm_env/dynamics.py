@@ -147,6 +147,20 @@ def sincos(x):
 
 
 @nb.njit(inline="always", **_JIT)
+def rotation(phi, theta, psi):
+    """Elements ``(r11, r12, r13, r21, r22, r23, r31, r32, r33)`` of the body -> ground rotation
+    ``R = Rz(psi) Ry(theta) Rx(phi)`` (Z-Y-X Euler angles, Eq. 16's convention)."""
+    sph, cph = sincos(phi)
+    sth, cth = sincos(theta)
+    sps, cps = sincos(psi)
+    return (
+        cth * cps, sph * sth * cps - cph * sps, cph * sth * cps + sph * sps,
+        cth * sps, sph * sth * sps + cph * cps, cph * sth * sps - sph * cps,
+        -sth, sph * cth, cph * cth,
+    )  # fmt: skip
+
+
+@nb.njit(inline="always", **_JIT)
 def rhs(W, so, ko, i, L, kq, wm, ku, kv, kw, kp, kqr, kr, g):
     """Time derivative of one vehicle's 16-state vector, lane ``i`` of a tile work buffer.
 
@@ -161,19 +175,10 @@ def rhs(W, so, ko, i, L, kq, wm, ku, kv, kw, kp, kqr, kr, g):
     p = W[(so + 9) * TILE + i]
     q = W[(so + 10) * TILE + i]
     r = W[(so + 11) * TILE + i]
-    sph, cph = sincos(W[(so + 6) * TILE + i])
+    phi = W[(so + 6) * TILE + i]
+    sph, cph = sincos(phi)
     sth, cth = sincos(W[(so + 7) * TILE + i])
-    sps, cps = sincos(W[(so + 8) * TILE + i])
-    # body -> ground rotation R = Rz(psi) Ry(theta) Rx(phi)
-    r11 = cth * cps
-    r12 = sph * sth * cps - cph * sps
-    r13 = cph * sth * cps + sph * sps
-    r21 = cth * sps
-    r22 = sph * sth * sps + cph * cps
-    r23 = cph * sth * sps - sph * cps
-    r31 = -sth
-    r32 = sph * cth
-    r33 = cph * cth
+    r11, r12, r13, r21, r22, r23, r31, r32, r33 = rotation(phi, W[(so + 7) * TILE + i], W[(so + 8) * TILE + i])
     # produced thrust of each motor after faults, F_eff = max(0, lambda * gain * F + b)
     e1 = W[_LAM * TILE + i] * W[(_VP + 5) * TILE + i] * W[(so + 12) * TILE + i] + W[_BIA * TILE + i]
     e2 = W[(_LAM + 1) * TILE + i] * W[(_VP + 6) * TILE + i] * W[(so + 13) * TILE + i] + W[(_BIA + 1) * TILE + i]
@@ -296,22 +301,12 @@ def _commit(W, C):
             continue
         if W[(_Y + 2) * TILE + i] > 0.0:
             # below the ground: vertical ground-frame speed from the body velocity
-            sph, cph = sincos(W[(_Y + 6) * TILE + i])
-            sth, cth = sincos(W[(_Y + 7) * TILE + i])
-            sps, cps = sincos(W[(_Y + 8) * TILE + i])
+            r11, r12, r13, r21, r22, r23, r31, r32, r33 = rotation(
+                W[(_Y + 6) * TILE + i], W[(_Y + 7) * TILE + i], W[(_Y + 8) * TILE + i]
+            )
             u = W[(_Y + 3) * TILE + i]
             v = W[(_Y + 4) * TILE + i]
             w = W[(_Y + 5) * TILE + i]
-            # rows of R (body -> ground)
-            r11 = cth * cps
-            r12 = sph * sth * cps - cph * sps
-            r13 = cph * sth * cps + sph * sps
-            r21 = cth * sps
-            r22 = sph * sth * sps + cph * cps
-            r23 = cph * sth * sps - sph * cps
-            r31 = -sth
-            r32 = sph * cth
-            r33 = cph * cth
             vxg = r11 * u + r12 * v + r13 * w
             vyg = r21 * u + r22 * v + r23 * w
             vzg = r31 * u + r32 * v + r33 * w
