@@ -11,9 +11,10 @@ Policies (``agents.make(name, env)``):
 Compensation, the well-posed form of Eq. 55-56 for thrust faults: a motor with effectiveness
 ``lambda`` and bias ``b`` produces ``lambda F + b``, so commanding ``(F_des - b_hat) / lambda_hat`` restores
 the desired thrust; the observer's estimate ``f_hat = F_eff - F`` is used in its multiplicative form
-(``lambda_hat = 1 + f_hat / F``) for the motors it has flagged, clipped to ``[lambda_min, 2]`` and saturated
-to ``[0, F_max]``. The paper's ``-B^T (B B^T)^-1 (D Phi + E f)`` needs ``B B^T`` invertible, which fails for
-the tall ``B`` (16 x 4); the per-motor inverse is the exact solution for faults on the thrusts.
+(``lambda_hat = 1 + f_hat / F``) for the motors it has flagged, saturated to ``[0, F_max]``; the allocation
+works within the produced-thrust range each fault leaves. The paper's ``-B^T (B B^T)^-1 (D Phi + E f)``
+needs ``B B^T`` invertible, which fails for the tall ``B`` (16 x 4); the per-motor inverse is the exact
+solution for faults on the thrusts.
 """
 
 from __future__ import annotations
@@ -37,37 +38,45 @@ _COLS = np.array(
 )  # fmt: skip
 
 
+LAM_DEAD = 0.05
+"""Below this effectiveness a motor is treated as not responding to its command (stuck, float, hard-over):
+its produced thrust is fixed at its bias."""
+
+
 @nb.njit(cache=True)
-def fault_limits_one(lam, bias, active, fmax, lam_min, lo, hi):
+def fault_limits_one(lam, bias, active, fmax, lo, hi):
     """Produced-thrust limits (4,) of each motor: ``[b, lambda F_max + b]`` where a fault is compensated
-    (``active``), ``[0, F_max]`` otherwise. ``lambda`` is clipped to ``[lam_min, 2]``."""
+    (``active``), the single value ``b`` for a motor that no longer responds, ``[0, F_max]`` otherwise."""
     for i in range(4):
-        if active[i]:
-            lm = min(max(lam[i], lam_min), 2.0)
-            lo[i] = max(bias[i], 0.0)
-            hi[i] = max(lm * fmax + bias[i], lo[i])
-        else:
+        if not active[i]:
             lo[i] = 0.0
             hi[i] = fmax
+        elif lam[i] < LAM_DEAD:
+            lo[i] = max(bias[i], 0.0)
+            hi[i] = lo[i]
+        else:
+            lo[i] = max(bias[i], 0.0)
+            hi[i] = max(min(lam[i], 2.0) * fmax + bias[i], lo[i])
 
 
 @nb.njit(cache=True)
-def compensate_one(F_eff, lam, bias, active, fmax, lam_min, out):
+def compensate_one(F_eff, lam, bias, active, fmax, out):
     """Eq. 55-56 for thrust faults: the commands that make motors with effectiveness ``lam`` and bias ``bias``
-    produce ``F_eff`` where ``active``, ``(F_eff - b) / lambda``; saturated to ``[0, F_max]``."""
+    produce ``F_eff`` where ``active``, ``(F_eff - b) / lambda``; saturated to ``[0, F_max]``. A motor that no
+    longer responds keeps the desired value (its command does not matter)."""
     for i in range(4):
         c = F_eff[i]
-        if active[i]:
-            c = (F_eff[i] - bias[i]) / min(max(lam[i], lam_min), 2.0)
+        if active[i] and lam[i] >= LAM_DEAD:
+            c = (F_eff[i] - bias[i]) / min(lam[i], 2.0)
         out[i] = min(max(c, 0.0), fmax)
 
 
-def compensate(F_eff, lam_hat, bias_hat, active, fmax: float, lam_min: float = 0.2):
+def compensate(F_eff, lam_hat, bias_hat, active, fmax: float):
     """Array form of :func:`compensate_one`: commands (k, 4) [N]."""
     F_eff = np.asarray(F_eff, dtype=float)
     out = np.empty_like(F_eff)
     for k in range(out.shape[0]):
-        compensate_one(F_eff[k], lam_hat[k], bias_hat[k], active[k], fmax, lam_min, out[k])
+        compensate_one(F_eff[k], lam_hat[k], bias_hat[k], active[k], fmax, out[k])
     return out
 
 
@@ -99,9 +108,9 @@ def _cascade_kernel(idx, obs, cols, lam, bias, active, d, dt, fg, f_int, f_psi, 
         ismc_step_one(k, o[p0 + 2], o[v0 + 2], o[a0 : a0 + 3], o[r0 : r0 + 3], y_ref, dy_ref, i_int, i_started,
                       saturated[k], ig, ilim, dt, m, g, J, kw, S_out[j], wrench)  # fmt: skip
         # saturation-aware allocation in produced thrust, within the limits the estimated faults leave
-        fault_limits_one(lam[j], bias[j], active[j], fmax, 0.2, lo, hi)
+        fault_limits_one(lam[j], bias[j], active[j], fmax, lo, hi)
         saturated[k] = allocate_one(wrench[0], wrench[1], wrench[2], wrench[3], Minv, lo, hi, Fdes_out[j])
-        compensate_one(Fdes_out[j], lam[j], bias[j], active[j], fmax, 0.2, cmd_out[j])
+        compensate_one(Fdes_out[j], lam[j], bias[j], active[j], fmax, cmd_out[j])
         vw_out[j, 0] = vs
         vw_out[j, 1] = ws
         for c in range(4):

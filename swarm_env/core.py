@@ -370,9 +370,7 @@ class SwarmSim:
             tmpl = FaultArrays.empty(1, N)
             for spec in config.faults or ():
                 tmpl.set_fault(0, spec, self.control_dt, p.max_thrust, 1.0)
-            self._fault_template = {k: getattr(tmpl, k)[0] for k in
-                                    ("kind", "lam", "bias", "onset", "inv_ramp", "a0", "gate", "stuck", "magnitude",
-                                     "p_off", "p_on")}  # fmt: skip
+            self._fault_template = {k: getattr(tmpl, k)[0] for k in FaultArrays.names()}
 
         self._make_views()
         self._parallel = B >= _PARALLEL_MIN_VEHICLES and nb.get_num_threads() > 1
@@ -395,8 +393,7 @@ class SwarmSim:
         self.wind_velocity = _readonly(self._wind.reshape(*shape, 3))
         self.leader_state = _readonly(self._leader)
         self.steps = _readonly(self._steps)
-        names = ("kind", "lam", "bias", "onset", "inv_ramp", "a0", "gate", "stuck", "p_off", "p_on")
-        self._fflat = {k: getattr(self._faults, k).reshape(self._B, 4) for k in names}
+        self._fflat = {k: getattr(self._faults, k).reshape(self._B, 4) for k in FaultArrays.names()}
 
     def __getstate__(self):
         # views would unpickle as independent copies: drop them and rebuild them on load

@@ -29,7 +29,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 
@@ -281,6 +281,11 @@ class FaultArrays:
     magnitude: np.ndarray
     p_off: np.ndarray
     p_on: np.ndarray
+
+    @classmethod
+    def names(cls) -> tuple[str, ...]:
+        """The array fields, in declaration order."""
+        return tuple(f.name for f in fields(cls))
 
     @classmethod
     def empty(cls, num_envs: int, num_vehicles: int) -> FaultArrays:

@@ -52,9 +52,27 @@ def test_pettingzoo_parallel_api(scenario):
         parallel_api_test(swarm_env.parallel_env(scenario), num_cycles=400)
 
 
-@pytest.mark.parametrize("overrides", [{}, {"oracle_observations": True}, {"num_followers": 5, "max_cycles": 50}])
+@pytest.mark.parametrize(
+    "overrides",
+    [{}, {"oracle_observations": True}, {"num_followers": 5, "max_cycles": 50}, {"action_mode": "residual"}],
+)
 def test_pettingzoo_parallel_api_configurations(overrides):
     parallel_api_test(swarm_env.parallel_env("random_faults", **overrides), num_cycles=200)
+
+
+def test_residual_mode_seed_test_and_pickling():
+    parallel_seed_test(lambda: swarm_env.parallel_env("paper_single_fault", action_mode="residual"))
+    env = swarm_env.parallel_env("paper_single_fault", action_mode="residual")
+    env.reset(seed=0)
+    zero = {a: np.zeros(4, np.float32) for a in env.agents}
+    for _ in range(10):
+        env.step(zero)
+    clone = pickle.loads(pickle.dumps(env))
+    for _ in range(20):
+        a, *_ = env.step(zero)
+        b, *_ = clone.step(zero)
+    for k in a:
+        np.testing.assert_array_equal(a[k], b[k])
 
 
 @pytest.mark.parametrize("scenario", ["random_faults", "comm_faults"])
