@@ -23,8 +23,11 @@ import numba
 import numpy as np
 
 
-def _timed(fn: Callable[[], int], seconds: float, repeats: int, warmup: float = 0.5) -> float:
-    """Median over ``repeats`` of (work units / wall second); ``fn`` does some work and returns its units."""
+def _timed(fn: Callable[[], int], seconds: float, repeats: int) -> float:
+    """Median over ``repeats`` of (work units / wall second); ``fn`` does some work and returns its units.
+    Warms up (numba compilation, caches) for ``min(0.5 s, seconds)`` first."""
+    warmup = min(0.5, seconds)
+    fn()
     t0 = time.perf_counter()
     while time.perf_counter() - t0 < warmup:
         fn()

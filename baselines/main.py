@@ -92,8 +92,8 @@ def benchmark(policies, seeds, out: Path) -> list[dict]:
                 rows.append(row)
     out.mkdir(parents=True, exist_ok=True)
     with open(out / "paper_benchmark.json", "w") as f:
-        json.dump({"seeds": list(seeds), "eval_start_s": EVAL_START_S, "rows": rows, "episodes": raw}, f, indent=1,
-                  default=lambda o: None if isinstance(o, float) and not math.isfinite(o) else str(o))  # fmt: skip
+        doc = {"seeds": list(seeds), "eval_start_s": EVAL_START_S, "rows": rows, "episodes": raw}
+        json.dump(_json_safe(doc), f, indent=1, allow_nan=False)  # inf/NaN (e.g. never recovered) -> null
     with open(out / "paper_benchmark.csv", "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=[k for k, _ in COLUMNS])
         w.writeheader()
@@ -101,6 +101,20 @@ def benchmark(policies, seeds, out: Path) -> list[dict]:
             w.writerow({k: r.get(k) for k, _ in COLUMNS})
     (out / "paper_benchmark.md").write_text(markdown_table(rows, seeds))
     return rows
+
+
+def _json_safe(o):
+    if isinstance(o, dict):
+        return {str(k): _json_safe(v) for k, v in o.items()}
+    if isinstance(o, (list, tuple)):
+        return [_json_safe(v) for v in o]
+    if isinstance(o, (bool, np.bool_)):
+        return bool(o)
+    if isinstance(o, (int, np.integer)):
+        return int(o)
+    if isinstance(o, (float, np.floating)):
+        return float(o) if math.isfinite(o) else None
+    return o
 
 
 def _fmt(v, key):
