@@ -170,7 +170,7 @@ def bench_policy(seconds: float, repeats: int, emit) -> None:
     env, frames = recorded[16]
     p = env.params
     for cls in (QuadReducedOrderSMO, QuadFullOrderSMO):
-        for batch in (2, 64):
+        for batch in (2, 64, 1024):
             ob = cls(p, env.sim.control_dt)
             ob.reset(batch)
             idx = np.arange(batch)
