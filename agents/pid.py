@@ -63,12 +63,6 @@ class PIDCascade:
         self._integral = None if shape is None else np.zeros((*shape, 3))
         self._att_integral = None if shape is None else np.zeros((*shape, 3))
 
-    def reset_where(self, mask) -> None:
-        mask = np.asarray(mask, dtype=bool)
-        for integ in (self._integral, self._att_integral):
-            if integ is not None:
-                integ[mask] = 0.0
-
     def __call__(self, pos, vel, att, rates, pos_ref, vel_ref, yaw_ref, yaw_rate_ref, acc_ref=None):
         """Motor thrust commands (..., 4) [N].
 

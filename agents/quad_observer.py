@@ -32,9 +32,8 @@ from swarm_env.params import QuadParams
 
 from .smo import SMODesign, design_reduced_order_smo
 
-# measured-state layout (rows of y): position 0-2, ground velocity 3-5, Euler angles 6-8, body rates 9-11
-_VEL, _RATE = slice(3, 6), slice(9, 12)
-BLOCKS = (slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12))
+# measured-state layout (rows of y), also the four blocks of the switching term: position 0-2, ground
+# velocity 3-5, Euler angles 6-8, body rates 9-11
 
 
 def _linear_model(params: QuadParams):

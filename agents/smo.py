@@ -294,7 +294,7 @@ class LinearReducedOrderSMO:
         self.h = h
         self.z1 = None
 
-    def reset(self, y0, batch: int | None = None) -> None:
+    def reset(self, y0) -> None:
         """Start from outputs ``y0`` (..., p) with ``z1 = K y`` (x1 estimate 0)."""
         y0 = np.atleast_2d(np.asarray(y0, dtype=float))
         yo = y0 @ self.dsg.T_y.T

@@ -29,7 +29,7 @@ from . import dynamics
 from .config import SimConfig
 from .dynamics import STATUS_ARENA, STATUS_COLLISION, STATUS_NAMES, STATUS_TILT, rotation, sincos
 from .errors import ActionError, ConfigError, NotResetError
-from .faults import FAULT_KINDS, HARD_OVER, INTERMITTENT, FaultArrays, FaultProcess, sample_faults
+from .faults import HARD_OVER, INTERMITTENT, FaultArrays, FaultProcess, sample_faults
 from .leader import leader_eval
 from .rng import RandomStreams, seed_sequences
 
@@ -590,7 +590,3 @@ class SwarmSim:
     def status_names(self) -> np.ndarray:
         """(E, N) crash status names (``"ok"`` while alive)."""
         return np.array(STATUS_NAMES, dtype=object)[self._status.reshape(self.num_envs, self.num_followers)]
-
-    @staticmethod
-    def kind_names(codes: np.ndarray) -> np.ndarray:
-        return np.array(FAULT_KINDS, dtype=object)[codes]

@@ -147,17 +147,24 @@ def sincos(x):
 
 
 @nb.njit(inline="always", **_JIT)
-def rotation(phi, theta, psi):
+def rotation_from_sincos(sph, cph, sth, cth, sps, cps):
     """Elements ``(r11, r12, r13, r21, r22, r23, r31, r32, r33)`` of the body -> ground rotation
-    ``R = Rz(psi) Ry(theta) Rx(phi)`` (Z-Y-X Euler angles, Eq. 16's convention)."""
-    sph, cph = sincos(phi)
-    sth, cth = sincos(theta)
-    sps, cps = sincos(psi)
+    ``R = Rz(psi) Ry(theta) Rx(phi)`` (Z-Y-X Euler angles, Eq. 16's convention) from the angles' sines and
+    cosines."""
     return (
         cth * cps, sph * sth * cps - cph * sps, cph * sth * cps + sph * sps,
         cth * sps, sph * sth * sps + cph * cps, cph * sth * sps - sph * cps,
         -sth, sph * cth, cph * cth,
     )  # fmt: skip
+
+
+@nb.njit(inline="always", **_JIT)
+def rotation(phi, theta, psi):
+    """:func:`rotation_from_sincos` of the Euler angles ``(phi, theta, psi)`` [rad]."""
+    sph, cph = sincos(phi)
+    sth, cth = sincos(theta)
+    sps, cps = sincos(psi)
+    return rotation_from_sincos(sph, cph, sth, cth, sps, cps)
 
 
 @nb.njit(inline="always", **_JIT)
@@ -175,10 +182,10 @@ def rhs(W, so, ko, i, L, kq, wm, ku, kv, kw, kp, kqr, kr, g):
     p = W[(so + 9) * TILE + i]
     q = W[(so + 10) * TILE + i]
     r = W[(so + 11) * TILE + i]
-    phi = W[(so + 6) * TILE + i]
-    sph, cph = sincos(phi)
+    sph, cph = sincos(W[(so + 6) * TILE + i])
     sth, cth = sincos(W[(so + 7) * TILE + i])
-    r11, r12, r13, r21, r22, r23, r31, r32, r33 = rotation(phi, W[(so + 7) * TILE + i], W[(so + 8) * TILE + i])
+    sps, cps = sincos(W[(so + 8) * TILE + i])
+    r11, r12, r13, r21, r22, r23, r31, r32, r33 = rotation_from_sincos(sph, cph, sth, cth, sps, cps)
     # produced thrust of each motor after faults, F_eff = max(0, lambda * gain * F + b)
     e1 = W[_LAM * TILE + i] * W[(_VP + 5) * TILE + i] * W[(so + 12) * TILE + i] + W[_BIA * TILE + i]
     e2 = W[(_LAM + 1) * TILE + i] * W[(_VP + 6) * TILE + i] * W[(so + 13) * TILE + i] + W[(_BIA + 1) * TILE + i]

@@ -226,10 +226,6 @@ class FaultProcess:
         return {KIND_CODE[k] for k, w in self.kinds if w > 0}
 
 
-FaultConfig = FaultProcess | tuple[FaultSpec, ...] | None
-"""The ``faults`` field of a scenario: a stochastic process, a fixed schedule, or ``None`` (no faults)."""
-
-
 def normalize_faults(faults) -> FaultProcess | tuple[FaultSpec, ...] | None:
     """Coerce the user-facing ``faults`` value: ``None``/``()`` -> None, a FaultSpec or sequence of them
     -> a tuple, dicts -> FaultSpec/FaultProcess."""
