@@ -59,6 +59,9 @@ class Policy:
         if not observations:
             return {}
         names = list(observations)
+        unknown = [a for a in names if a not in self.index]
+        if unknown:
+            raise KeyError(f"{self.name}: unknown agent(s) {unknown}; this policy was built for {self.agents}")
         idx = np.fromiter((self.index[a] for a in names), dtype=np.int64, count=len(names))
         obs = np.stack([np.asarray(observations[a], dtype=np.float64) for a in names])
         thrust = self._act(idx, obs, infos if self.privileged else None, names)

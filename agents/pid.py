@@ -2,7 +2,7 @@
 
 The classical controller a practitioner would fly: no fault model, no observer. It tracks the
 formation slot (``references.slot_reference``) instead of the paper's (V, omega) formation law, which
-makes it a strong, independent baseline. Batched over any leading shape.
+makes it a strong, independent baseline. Batched over vehicles.
 """
 
 from __future__ import annotations
@@ -49,36 +49,35 @@ class PIDGains:
 
 
 class PIDCascade:
-    """Batched PID cascade for quadrotors of nominal parameters ``params`` at control period ``dt`` [s]."""
+    """PID cascade for ``n`` quadrotors of nominal parameters ``params`` at control period ``dt`` [s], with
+    per-vehicle integrators."""
 
-    def __init__(self, params: QuadParams, dt: float, gains: PIDGains | None = None) -> None:
+    def __init__(self, params: QuadParams, dt: float, n: int, gains: PIDGains | None = None) -> None:
         self.params = params
         self.dt = dt
         self.gains = gains or PIDGains()
         self.J = np.array(params.inertia)
-        self._integral: np.ndarray | None = None
-        self._att_integral: np.ndarray | None = None
+        self.reset(n)
 
-    def reset(self, shape: tuple[int, ...] | None = None) -> None:
-        self._integral = None if shape is None else np.zeros((*shape, 3))
-        self._att_integral = None if shape is None else np.zeros((*shape, 3))
+    def reset(self, n: int) -> None:
+        self.integral = np.zeros((n, 3))
+        self.att_integral = np.zeros((n, 3))
 
-    def __call__(self, pos, vel, att, rates, pos_ref, vel_ref, yaw_ref, yaw_rate_ref, acc_ref=None):
-        """Motor thrust commands (..., 4) [N].
+    def __call__(self, idx, pos, vel, att, rates, pos_ref, vel_ref, yaw_ref, yaw_rate_ref, acc_ref=None):
+        """Motor thrust commands (k, 4) [N] for the vehicles ``idx`` (k,).
 
         Args:
-            pos, vel: (..., 3) measured ground-frame position [m] and velocity [m/s].
-            att, rates: (..., 3) measured Euler angles [rad] and body rates [rad/s].
-            pos_ref, vel_ref: (..., 3) references; ``yaw_ref``, ``yaw_rate_ref`` (...) [rad, rad/s].
-            acc_ref: optional (..., 3) feed-forward acceleration [m/s^2].
+            pos, vel: (k, 3) measured ground-frame position [m] and velocity [m/s].
+            att, rates: (k, 3) measured Euler angles [rad] and body rates [rad/s].
+            pos_ref, vel_ref: (k, 3) references; ``yaw_ref``, ``yaw_rate_ref`` (k,) [rad, rad/s].
+            acc_ref: optional (k, 3) feed-forward acceleration [m/s^2].
         """
         g = self.gains
-        if self._integral is None or self._integral.shape != pos.shape:
-            self.reset(pos.shape[:-1])
         e_p = pos_ref - pos
         e_v = vel_ref - vel
-        self._integral = np.clip(self._integral + e_p * self.dt, -g.integral_limit, g.integral_limit)
-        acc = np.asarray(g.pos_kp) * e_p + np.asarray(g.pos_kd) * e_v + np.asarray(g.pos_ki) * self._integral
+        integ = np.clip(self.integral[idx] + e_p * self.dt, -g.integral_limit, g.integral_limit)
+        self.integral[idx] = integ
+        acc = np.asarray(g.pos_kp) * e_p + np.asarray(g.pos_kd) * e_v + np.asarray(g.pos_ki) * integ
         if acc_ref is not None:
             acc = acc + acc_ref
         horiz = np.linalg.norm(acc[..., :2], axis=-1, keepdims=True)
@@ -88,11 +87,10 @@ class PIDCascade:
         err = np.stack([phi_ref - att[..., 0], theta_ref - att[..., 1], _wrap(yaw_ref - att[..., 2])], axis=-1)
         rate_ref = np.zeros_like(rates)
         rate_ref[..., 2] = yaw_rate_ref
-        self._att_integral = np.clip(self._att_integral + err * self.dt, -g.att_integral_limit, g.att_integral_limit)
+        att_integ = np.clip(self.att_integral[idx] + err * self.dt, -g.att_integral_limit, g.att_integral_limit)
+        self.att_integral[idx] = att_integ
         torques = self.J * (
-            np.asarray(g.att_kp) * err
-            + np.asarray(g.att_ki) * self._att_integral
-            - np.asarray(g.att_kd) * (rates - rate_ref)
+            np.asarray(g.att_kp) * err + np.asarray(g.att_ki) * att_integ - np.asarray(g.att_kd) * (rates - rate_ref)
         )
         return allocate(thrust, torques, self.params)
 
@@ -111,17 +109,10 @@ class PIDPolicy(Policy):
         super().__init__(env, **params)
 
     def _reset_state(self) -> None:
-        self.cascade = PIDCascade(self.params, self.dt, self._gains)
-        self.cascade.reset((len(self.agents),))
+        self.cascade = PIDCascade(self.params, self.dt, len(self.agents), self._gains)
 
     def _act(self, idx, obs, infos, names):
         o = split_observation(obs)
         pos_ref, vel_ref, yaw_ref, rate_ref = slot_reference(leader_message(o), o["slot"], self.d)
-        c = self.cascade
-        # run the cascade on the present agents' slice of the per-agent integrators
-        integ, att_integ = c._integral, c._att_integral
-        c._integral, c._att_integral = integ[idx], att_integ[idx]
-        thrust = c(o["position"], o["velocity"], o["attitude"], o["rates"], pos_ref, vel_ref, yaw_ref, rate_ref)
-        integ[idx], att_integ[idx] = c._integral, c._att_integral
-        c._integral, c._att_integral = integ, att_integ
-        return thrust
+        return self.cascade(idx, o["position"], o["velocity"], o["attitude"], o["rates"], pos_ref, vel_ref, yaw_ref,
+                            rate_ref)  # fmt: skip
