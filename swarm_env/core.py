@@ -30,6 +30,7 @@ from .config import SimConfig
 from .dynamics import STATUS_ARENA, STATUS_COLLISION, STATUS_NAMES, STATUS_TILT, rotation, sincos
 from .errors import ActionError, ConfigError, NotResetError
 from .faults import HARD_OVER, INTERMITTENT, FaultArrays, FaultProcess, sample_faults
+from .formation import forward_lateral_one
 from .leader import leader_eval
 from .rng import RandomStreams, seed_sequences
 
@@ -176,10 +177,7 @@ def _post_env(e, steps, control_hz, N, state, alive, status, sched, limits, form
             msg_out[b, 8] = mw
         msg_out[b, 9] = t - stamp[b]
         # true formation errors, Eq. 19 against the true leader
-        dx = s[0] - lx
-        dy = s[1] - ly
-        f = dy * sl + dx * cl + d * math.cos(s[8] - lpsi)
-        l = -dy * cl + dx * sl - d * math.sin(s[8] - lpsi)
+        f, l = forward_lateral_one(s[0], s[1], s[8], lx, ly, lpsi, d)
         fl_out[b, 0] = f
         fl_out[b, 1] = l
         ferr_out[b, 0] = f - offsets[n, 0]

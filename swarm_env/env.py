@@ -94,6 +94,7 @@ from .core import SwarmSim
 from .dynamics import STATUS_COLLISION, STATUS_NAMES
 from .errors import ActionError, ConfigError, EpisodeEndedError, NotResetError
 from .faults import FAULT_KINDS
+from .formation import forward_lateral_one
 from .params import MOTOR_NAMES
 from .scenarios import ScenarioConfig, make_scenario
 
@@ -145,12 +146,9 @@ def _observe(meas, msg, offsets, d, prev_cmd_norm, oracle, lam, bias, out):
         for j in range(12):
             o[j] = meas[n, j]
         # Eq. 19 from the measured state and the received leader message
-        dx = meas[n, 0] - msg[n, 0]
-        dy = meas[n, 1] - msg[n, 1]
-        cl, sl = np.cos(msg[n, 6]), np.sin(msg[n, 6])
-        dpsi = meas[n, 8] - msg[n, 6]
-        o[12] = dy * sl + dx * cl + d * np.cos(dpsi) - offsets[n, 0]
-        o[13] = -dy * cl + dx * sl - d * np.sin(dpsi) - offsets[n, 1]
+        f, l = forward_lateral_one(meas[n, 0], meas[n, 1], meas[n, 8], msg[n, 0], msg[n, 1], msg[n, 6], d)
+        o[12] = f - offsets[n, 0]
+        o[13] = l - offsets[n, 1]
         o[14] = msg[n, 2] - meas[n, 2]
         o[15] = msg[n, 0]
         o[16] = msg[n, 1]

@@ -22,6 +22,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numba as nb
 import numpy as np
 
 from .errors import ConfigError
@@ -29,18 +30,25 @@ from .errors import ConfigError
 SHAPES = ("vee", "line", "column", "grid")
 
 
-def forward_lateral(xi, yi, psii, xj, yj, psij, d):
-    """Eq. 19: forward and lateral distances ``(f, l)`` [m] of follower i's control point in j's frame.
-
-    All arguments broadcast (arrays of positions [m] and headings [rad]); ``d`` is the control-point
-    offset [m].
-    """
+@nb.njit(cache=True)
+def forward_lateral_one(xi, yi, psii, xj, yj, psij, d):
+    """Eq. 19 for one follower: forward and lateral distances ``(f, l)`` [m] of follower i's control point
+    (``d`` [m] ahead of its centre) in the frame of j; positions [m], headings [rad]."""
     dx = xi - xj
     dy = yi - yj
-    cj, sj = np.cos(psij), np.sin(psij)
-    f = dy * sj + dx * cj + d * np.cos(psii - psij)
-    l = -dy * cj + dx * sj - d * np.sin(psii - psij)
-    return f, l
+    cj, sj = math.cos(psij), math.sin(psij)
+    return dy * sj + dx * cj + d * math.cos(psii - psij), -dy * cj + dx * sj - d * math.sin(psii - psij)
+
+
+def forward_lateral(xi, yi, psii, xj, yj, psij, d):
+    """Array form of :func:`forward_lateral_one` (the arguments broadcast); returns ``(f, l)`` arrays."""
+    args = np.broadcast_arrays(*(np.asarray(a, dtype=float) for a in (xi, yi, psii, xj, yj, psij)))
+    flat = [a.reshape(-1) for a in args]
+    out = np.empty((flat[0].size, 2))
+    for k in range(out.shape[0]):
+        out[k] = forward_lateral_one(*(a[k] for a in flat), d)
+    out = out.reshape(*args[0].shape, 2)
+    return out[..., 0], out[..., 1]
 
 
 def eq20_matrix(psi_i, psi_j, d) -> np.ndarray:

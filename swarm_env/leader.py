@@ -22,11 +22,6 @@ from .errors import ConfigError
 PAPER_ROUTE: tuple[tuple[float, float], ...] = ((0.0, 0.0), (0.75, -0.75), (-0.75, -0.75), (-0.75, 0.75), (0.75, 0.75))
 
 
-def wrap_angle(a):
-    """Wrap angles to [-pi, pi)."""
-    return (np.asarray(a) + np.pi) % (2.0 * np.pi) - np.pi
-
-
 @dataclass(frozen=True)
 class LeaderRoute:
     """Route of the scripted leader.
