@@ -101,27 +101,6 @@ def _model_arrays(params: QuadParams):
             np.array(params.drag_angular))  # fmt: skip
 
 
-def rigid_body_rates(y, F, params: QuadParams):
-    """Array form of :func:`rb_rates_one`: ``dy/dt`` (k, 12) and ``R`` (k, 3, 3) for ``y`` (k, 12), ``F`` (k, 4)."""
-    y, F = np.atleast_2d(y).astype(float), np.atleast_2d(F).astype(float)
-    out, R = np.empty((len(y), 12)), np.empty((len(y), 3, 3))
-    model = _model_arrays(params)
-    for k in range(len(y)):
-        rb_rates_one(y[k], F[k], *model, out[k], R[k])
-    return out, R
-
-
-def unknown_input_matrix(R, params: QuadParams):
-    """``[D2 E2]`` (k, 12, 6) at body orientations ``R`` (k, 3, 3): horizontal accelerations, then the four
-    thrust faults (each pushes along ``-R e3`` and torques like its thrust)."""
-    k = R.shape[0]
-    G = np.zeros((k, 12, 6))
-    G[:, 3, 0] = G[:, 4, 1] = 1.0
-    G[:, 3:6, 2:6] = -R[:, :, 2:3] / params.mass
-    G[:, 9:12, 2:6] = np.linalg.solve(params.inertia_matrix(), params.mixer()[1:])
-    return G
-
-
 @dataclass(frozen=True)
 class ObserverGains:
     """Discrete SMO tuning.
@@ -154,6 +133,8 @@ def _observer_kernel(idx, Y, U, full, started, F, y_prev, y_hat, e_prev, v_prev,
     R = np.empty((3, 3))
     G6 = np.zeros((6, 6))
     b6 = np.empty(6)
+    Fb = np.empty(4)
+    e = np.empty(12)
     for j in range(idx.size):
         k = idx[j]
         y = Y[j]
@@ -167,7 +148,6 @@ def _observer_kernel(idx, Y, U, full, started, F, y_prev, y_hat, e_prev, v_prev,
                 e_prev[k, i] = 0.0
                 v_prev[k, i] = 0.0
                 u_eq[k, i] = 0.0
-        Fb = np.empty(4)
         for i in range(4):
             Fb[i] = u[i] + (F[k, i] - u[i]) * avg
             F_bar[k, i] = Fb[i]
@@ -186,7 +166,6 @@ def _observer_kernel(idx, Y, U, full, started, F, y_prev, y_hat, e_prev, v_prev,
                 else:  # A22s = -a I: a diagonal gain
                     acc += Gl[i, i] * e_prev[k, i]
                 y_hat[k, i] += dt * acc
-        e = np.empty(12)
         for i in range(12):
             e[i] = y[i] - y_hat[k, i]
         e[8] = (e[8] + math.pi) % (2.0 * math.pi) - math.pi
@@ -210,14 +189,15 @@ def _observer_kernel(idx, Y, U, full, started, F, y_prev, y_hat, e_prev, v_prev,
             e_prev[k, i] = e[i]
             y_prev[k, i] = y[i]
         started[k] = True
-        # reconstruction (Eq. 49-53) at the measured attitude: rows vx, vy, vz, p, q, r
-        rb_rates_one(y, Fb, m, g, J, Jinv, mix, kd, kw, rates, R)
+        # reconstruction (Eq. 49-53) at the measured attitude: rows vx, vy, vz, p, q, r; each thrust fault
+        # pushes along -R e3 (the third column of R) and torques like its thrust
+        r = rotation(y[6], y[7], y[8])
         G6[:, :] = 0.0
         G6[0, 0] = 1.0
         G6[1, 1] = 1.0
         for c in range(4):
             for i in range(3):
-                G6[i, 2 + c] = -R[i, 2] / m
+                G6[i, 2 + c] = -r[3 * i + 2] / m
                 G6[3 + i, 2 + c] = JM[i, c]
         for i in range(3):
             b6[i] = u_eq[k, 3 + i]
