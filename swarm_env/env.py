@@ -232,8 +232,6 @@ class SwarmParallelEnv(ParallelEnv):
         self._rew = np.zeros(n)
         self._live = np.zeros(n, dtype=bool)
         self._t = 0
-        self._live_idx_for = None
-        self._live_idx = np.zeros(0, dtype=np.int64)
         self._has_reset = False
         self._residual = None
         self._renderer = None
@@ -358,7 +356,7 @@ class SwarmParallelEnv(ParallelEnv):
                 f"finite motor commands in [-1, 1]"
             )
         np.clip(raw, -1.0, 1.0, out=raw)
-        idx = self._live_index()
+        idx = [self.agent_name_mapping[a] for a in live]
         cmd = np.full((self.num_followers, 4), self._hover)
         if self.config.action_mode == "residual":
             base = self._residual_base()
@@ -366,12 +364,6 @@ class SwarmParallelEnv(ParallelEnv):
         else:
             cmd[idx] = (raw + 1.0) * (0.5 * self._fmax)
         return cmd
-
-    def _live_index(self) -> np.ndarray:
-        if self._live_idx_for is not self.agents:
-            self._live_idx = np.array([self.agent_name_mapping[a] for a in self.agents], dtype=np.int64)
-            self._live_idx_for = self.agents
-        return self._live_idx
 
     def _observations(self, fault: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         lam, bias = fault["effectiveness"][0], fault["bias"][0]
@@ -416,7 +408,6 @@ class SwarmParallelEnv(ParallelEnv):
 
             self._residual = make_policy("smo_ftc", self)
         self._residual.reset(seed=seed)
-        self._residual_obs = None
 
     def _residual_base(self) -> np.ndarray:
         obs = {a: self._obs[self.agent_name_mapping[a]] for a in self.agents}
