@@ -54,7 +54,7 @@ def rollout(policy_name: str, scenario: str | swarm_env.ScenarioConfig, seed: in
     obs, infos = env.reset(seed=seed)
     policy.reset(seed=seed)
     names = list(env.possible_agents)
-    idx = {a: i for i, a in enumerate(names)}
+    idx = env.agent_name_mapping
     n, steps = len(names), env.config.episode_steps
     nan = np.nan
     rec = {

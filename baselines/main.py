@@ -26,7 +26,7 @@ import agents
 
 from .evaluate import rollout
 from .metrics import episode_metrics
-from .paper import EXPERIMENTS, figures
+from .paper import EXPERIMENTS, reproduce
 
 DEFAULT_POLICIES = ("smo_ftc", "smo_ftc_full_order", "nominal", "pid", "oracle_ftc")
 EVAL_START_S = 20.0  # after the 15 s form-up (the paper's take-off) and settling
@@ -183,11 +183,8 @@ def main(argv: list[str] | None = None) -> None:
                 f"{_fmt(r['height_recovery_s'], 'x')} s), detected after {_fmt(r['detection_delay_s'], 'x')} s."
             )
     if not args.no_figures:
-        for scenario, prefix in EXPERIMENTS.items():
-            tr = rollout("smo_ftc", scenario, seed=0)
-            ref = rollout("nominal", scenario, seed=0)
-            paths = figures(tr, args.out / "paper", prefix, compare=ref)
-            print(f"wrote {len(paths)} figures to {args.out / 'paper'} ({prefix} fault)")
+        paths = reproduce(args.out / "paper", seed=0)
+        print(f"wrote {len(paths)} figures (paper Fig. 4-15, smo_ftc vs nominal) to {args.out / 'paper'}")
     print(f"wrote {args.out / 'paper_benchmark.md'}, .csv, .json")
 
 

@@ -113,16 +113,23 @@ def figures(tr: Trace, out: Path, prefix: str, compare: Trace | None = None) -> 
     return paths
 
 
+def reproduce(out: Path, seed: int = 0) -> list[Path]:
+    """Fly both experiments with ``smo_ftc`` (and ``nominal`` for comparison) and write all figures to ``out``."""
+    paths = []
+    for scenario, prefix in EXPERIMENTS.items():
+        tr = rollout("smo_ftc", scenario, seed=seed)
+        ref = rollout("nominal", scenario, seed=seed)
+        paths += figures(tr, out, prefix, compare=ref)
+    return paths
+
+
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--out", type=Path, default=Path("results/paper"))
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args(argv)
-    for scenario, prefix in EXPERIMENTS.items():
-        tr = rollout("smo_ftc", scenario, seed=args.seed)
-        ref = rollout("nominal", scenario, seed=args.seed)
-        for p in figures(tr, args.out, prefix, compare=ref):
-            print(f"wrote {p}")
+    for p in reproduce(args.out, args.seed):
+        print(f"wrote {p}")
 
 
 if __name__ == "__main__":
