@@ -71,12 +71,20 @@ if hasattr(os, "register_at_fork"):
 
 
 def run_chunks(fn: Callable[[int, int], None], n: int) -> None:
-    """Call ``fn(lo, hi)`` on ``WORKERS`` contiguous chunks of ``range(n)`` concurrently."""
+    """Call ``fn(lo, hi)`` on ``WORKERS`` contiguous chunks of ``range(n)`` concurrently: the first chunks on the
+    pool, the last on the calling thread (one thread wake-up fewer per call; ``fn`` must release the GIL)."""
+    k = min(WORKERS, n)
+    if k <= 1:
+        fn(0, n)
+        return
+    bounds = [(i * n) // k for i in range(k + 1)]
     pool = _pool()
-    bounds = np.linspace(0, n, WORKERS + 1).astype(int)
-    futures = [pool.submit(fn, int(lo), int(hi)) for lo, hi in zip(bounds[:-1], bounds[1:], strict=True) if hi > lo]
-    for f in futures:
-        f.result()
+    futures = [pool.submit(fn, bounds[i], bounds[i + 1]) for i in range(k - 1)]
+    try:
+        fn(bounds[k - 1], n)
+    finally:
+        for f in futures:
+            f.result()
 
 
 @contextmanager

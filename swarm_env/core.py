@@ -341,6 +341,33 @@ def _post_step(lo, hi, mask, steps, control_hz, N, state, alive, status, sched, 
                     meas_out[b, 9 + j] += gyro_bias[b, j] + sens_std[3] * normals[e, row, z0 + 9 + j]
 
 
+# The per-env kernels in parallel: one numba launch (a few microseconds under TBB) splits the envs into ``k``
+# contiguous chunks, where handing them to a Python thread pool costs ~150 us of wake-ups and GIL hand-offs.
+@nb.njit(cache=True, parallel=True)
+def _pre_step_chunks(k, E, steps, control_hz, N, state, alive, wind_mean, turb, wake, gates, noise_rows, wind_out):
+    for c in nb.prange(k):
+        _pre_step(c * E // k, (c + 1) * E // k, steps, control_hz, N, state, alive, wind_mean, turb, wake, gates,
+                  noise_rows, wind_out)  # fmt: skip
+
+
+@nb.njit(cache=True, parallel=True)
+def _battery_update_chunks(k, E, N, alive, state, thrust, kq, bstate, bparams, dt, vfac):
+    for c in nb.prange(k):
+        _battery_update(c * E // k, (c + 1) * E // k, N, alive, state, thrust, kq, bstate, bparams, dt, vfac)
+
+
+@nb.njit(cache=True, parallel=True)
+def _post_step_chunks(k, E, mask, steps, control_hz, N, state, alive, status, leader, limits, formation, comm,
+                      noise, outs):  # fmt: skip
+    # (not named ``sched``: numba's generated gufunc uses that name for its own schedule)
+    for c in nb.prange(k):
+        _post_step(c * E // k, (c + 1) * E // k, mask, steps, control_hz, N, state, alive, status, leader, limits,
+                   formation, comm, noise, outs)  # fmt: skip
+
+
+_CHUNKED = {_pre_step: _pre_step_chunks, _battery_update: _battery_update_chunks, _post_step: _post_step_chunks}
+
+
 @nb.njit(cache=True)
 def _fault_now(steps, control_hz, N, lam_t, bias_t, onset, inv_ramp, a0, gate, stuck, cmd, lam_out,
                bias_out):  # fmt: skip
@@ -676,8 +703,10 @@ class SwarmSim:
             draw = _faults_from_uniforms(cfg.faults, u[..., _U_FAULTS])
             for name, value in _fault_fields(draw, self.control_dt, p.max_thrust).items():
                 getattr(self._faults, name)[ids] = value
-            for e, specs in zip(ids, _fault_specs(cfg.faults, draw), strict=True):
-                self._fault_specs[e] = specs
+            # FaultSpec objects are built when asked for (fault_specs), not on every reset
+            specs = self._fault_specs
+            for k, e in enumerate(ids.tolist()):
+                specs[e] = (draw, k)
         jitter = cfg.formation.start_jitter
         if jitter > 0:
             state[ids, :, 0:2] += -jitter + 2.0 * jitter * u[..., _U_JITTER]
@@ -780,7 +809,12 @@ class SwarmSim:
         """Run a per-env kernel ``fn(lo, hi, *args)`` over all envs: in chunks on the worker pool for big batches
         (the envs are independent and the kernel releases the GIL), else in one call."""
         if self._B >= _POOL_MIN_VEHICLES and self._threads != 1:
-            _threads.run_chunks(lambda lo, hi: fn(lo, hi, *args), self.num_envs)
+            if self._parallel:
+                k = min(self.num_envs, 4 * (nb.get_num_threads() if self._threads is None else self._threads))
+                with _threads.numba_threads(self._threads):
+                    _CHUNKED[fn](k, self.num_envs, *args)
+            else:
+                _threads.run_chunks(lambda lo, hi: fn(lo, hi, *args), self.num_envs)
         else:
             fn(0, self.num_envs, *args)
 
@@ -831,7 +865,12 @@ class SwarmSim:
 
     def fault_specs(self, env: int = 0) -> tuple:
         """The :class:`~swarm_env.faults.FaultSpec` of the current episode of ``env`` (drawn or scheduled)."""
-        return self._fault_specs[int(self._env_ids(env)[0])]
+        e = int(self._env_ids(env)[0])
+        specs = self._fault_specs[e]
+        if specs and isinstance(specs[0], dict):  # a draw of the FaultProcess, not turned into specs yet
+            draw, k = specs
+            specs = self._fault_specs[e] = _fault_specs(self.config.faults, {n: v[k : k + 1] for n, v in draw.items()})[0]
+        return specs
 
     def produced_thrust(self) -> np.ndarray:
         """(E, N, 4) thrust each rotor produces now [N]: the kernel's rotor model (``dynamics.rhs``) at the
