@@ -11,7 +11,7 @@ from swarm_env.errors import ConfigError
 
 from .base import Policy
 from .ftc import SMOFTC, FTCCascade, OracleFTC, SMOFTCFullOrder
-from .learned import LearnedPolicy, load
+from .learned import LearnedPolicy, ResidualLearnedPolicy, ShippedPPO, load
 from .pid import PIDCascade, PIDGains, PIDPolicy
 
 POLICIES: dict[str, type[Policy]] = {
@@ -20,8 +20,13 @@ POLICIES: dict[str, type[Policy]] = {
     "pid": PIDPolicy,
     "oracle_ftc": OracleFTC,
     "smo_ftc_full_order": SMOFTCFullOrder,
+    "ppo": ShippedPPO,
+    "ppo_residual": ResidualLearnedPolicy,
 }
-"""Registered policy names -> classes."""
+"""Registered policy names -> classes (``ppo`` and ``ppo_residual`` load the shipped learned models)."""
+
+CLASSICAL = ("smo_ftc", "nominal", "pid", "oracle_ftc", "smo_ftc_full_order")
+"""The model-based policies (no learned weights)."""
 
 
 def make(name: str, env, **params) -> Policy:
@@ -46,6 +51,18 @@ def residual_env(scenario="random_faults", base: str = "smo_ftc", render_mode: s
                                   base_policy=lambda env: make(base, env), **overrides)  # fmt: skip
 
 
+def residual_vec_env(scenario="random_faults", num_envs: int = 1, base: str = "smo_ftc", **overrides):
+    """``swarm_env.vec_env(scenario, num_envs, action_mode="residual", **overrides)`` (an SB3 VecEnv with
+    ``num_envs x num_followers`` slots) whose actions correct the command of the batched policy ``base``, built
+    for that vec env: residual RL at the batched simulator's speed. An all-zero action flies ``base``."""
+    import swarm_env
+
+    if base not in POLICIES:
+        raise ConfigError(f"unknown base policy {base!r}; valid policies are {', '.join(POLICIES)}")
+    return swarm_env.vec_env(scenario, num_envs=num_envs, action_mode="residual",
+                             base_policy=lambda venv: make(base, venv), **overrides)  # fmt: skip
+
+
 __all__ = [
     "FTCCascade",
     "LearnedPolicy",
@@ -53,11 +70,15 @@ __all__ = [
     "PIDCascade",
     "PIDGains",
     "PIDPolicy",
+    "CLASSICAL",
     "POLICIES",
+    "ResidualLearnedPolicy",
+    "ShippedPPO",
     "Policy",
     "SMOFTC",
     "SMOFTCFullOrder",
     "load",
     "make",
     "residual_env",
+    "residual_vec_env",
 ]

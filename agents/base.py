@@ -2,7 +2,9 @@
 
 A policy acts on a ``swarm_env.parallel_env()`` through the same observation/action interface as a
 learned policy: ``actions = policy.act(observations, infos=None)`` with dicts keyed by agent, for the
-agents present. Only privileged policies (``privileged = True``, the oracle) may read ``infos``.
+agents present; on batched arrays ``policy.act_array(obs)`` (any env face, e.g. ``swarm_env.vec_env``),
+or SB3's ``policy.predict(obs, episode_start=...)``. Only privileged policies (``privileged = True``, the
+oracle) may read the truth (``infos``).
 Controllers design themselves from the env's *nominal* model (``env.params``, its mixer and
 linearisation), never from the perturbed true parameters.
 """
@@ -18,21 +20,34 @@ from swarm_env.errors import ConfigError
 
 
 class Policy:
-    """Base class: batches the present agents' observations into arrays, keeps per-agent state.
+    """Base class: per-slot state over arrays, a batched core and the dict interface as a thin layer on top.
 
-    Subclasses implement :meth:`_reset_state` and :meth:`_act` (arrays over the present agents, indexed
-    by their position in ``env.possible_agents`` so per-agent state survives agents leaving).
+    A *slot* is one follower of one env: ``env.num_slots`` of them (the followers of a ParallelEnv; ``E x N``
+    of an SB3 vec env, slot ``e * N + n``; ``E`` of the Gymnasium vector env). Three faces, one core:
+
+    * ``act(observations, infos=None) -> {agent: action}``: dicts keyed by agent (a ParallelEnv);
+    * ``act_array(obs, slots=None, truth=None) -> actions (k, 4) float32``: rows of observations ``obs``
+      (k, D) for the slots ``slots`` (all slots in order by default), no Python loop over agents or envs;
+    * ``predict(obs, state=None, episode_start=None, deterministic=True) -> (actions, None)``: SB3's policy
+      signature, so ``stable_baselines3.common.evaluation.evaluate_policy(policy, vec_env)`` scores it.
+
+    ``reset(seed=None, slots=None)`` clears every slot's state (integrators, observer states), or only those
+    of ``slots`` (an env that auto-resets in a vec env). Only privileged policies (``privileged = True``, the
+    oracle) may read the truth: ``infos`` in ``act``, ``truth={"effectiveness", "bias"}`` arrays (k, 4) in
+    ``act_array``. Subclasses implement :meth:`_reset_state` (arrays with one row per slot, listed by name
+    in ``slot_state`` on the policy or on the components :meth:`_components` returns) and :meth:`_act`.
     """
 
     name = "policy"
     privileged = False
+    slot_state: tuple[str, ...] = ()
 
     def __init__(self, env, **params: Any) -> None:
         unwrapped = getattr(env, "unwrapped", env)
         if not hasattr(unwrapped, "config") or not hasattr(unwrapped, "params"):
             raise ConfigError(
-                f"{type(self).__name__} needs a swarm_env environment (swarm_env.parallel_env(...)), got "
-                f"{type(env).__name__}"
+                f"{type(self).__name__} needs a swarm_env environment (swarm_env.parallel_env(...) or "
+                f"swarm_env.vec_env(...)), got {type(env).__name__}"
             )
         if params:
             raise ConfigError(
@@ -43,25 +58,88 @@ class Policy:
         self.params = unwrapped.params  # nominal model
         self.config = unwrapped.config
         self.dt = 1.0 / unwrapped.config.control_hz
-        self.agents = list(unwrapped.possible_agents)
+        self.agents = list(getattr(unwrapped, "possible_agents", ()))
         self.index = {a: i for i, a in enumerate(self.agents)}
+        self.num_slots = int(getattr(unwrapped, "num_slots", len(self.agents)))
+        self.obs_dim = int(unwrapped.obs_dim)
         self.d = float(unwrapped.config.formation.control_offset)
         self.fmax = self.params.max_thrust
-        self._reset_state()
+        self._all_slots = np.arange(self.num_slots, dtype=np.int64)
+        self._full_reset()
 
     # -- interface
-    def reset(self, seed: int | None = None) -> None:
-        """Clear every agent's internal state (integrators, observer states)."""
-        self._reset_state()
+    def reset(self, seed: int | None = None, slots=None) -> None:
+        """Clear the state of every slot, or of the slots ``slots`` (indices) only."""
+        if slots is None:
+            self._full_reset()
+            return
+        ids = self._slots(slots)
+        for arr, row in self._initial_rows:
+            arr[ids] = row
 
     def act(self, observations: dict[str, np.ndarray], infos: dict | None = None) -> dict[str, np.ndarray]:
-        """Actions (float32, (4,), in [-1, 1]) for the agents in ``observations``."""
+        """Actions (float32, (4,), in [-1, 1]) for the agents in ``observations`` (a ParallelEnv's dicts)."""
         if not observations:
             return {}
         names, idx, obs = self._stack(observations)
-        thrust = self._act(idx, obs, infos if self.privileged else None, names)
-        actions = np.clip(thrust * (2.0 / self.fmax) - 1.0, -1.0, 1.0).astype(np.float32)
+        truth = None
+        if self.privileged and infos is not None:
+            truth = {k: np.stack([infos[a]["fault"][k] for a in names]) for k in ("effectiveness", "bias")}
+        actions = self._actions(idx, obs, truth)
         return {a: actions[k] for k, a in enumerate(names)}
+
+    def act_array(self, obs, slots=None, truth: dict | None = None) -> np.ndarray:
+        """Actions (k, 4) float32 in [-1, 1] for observations ``obs`` (k, D) of the slots ``slots`` (default:
+        every slot, ``k = num_slots``); ``truth`` (privileged policies only): true ``effectiveness`` and
+        ``bias`` arrays (k, 4) of those slots."""
+        obs = np.asarray(obs)
+        if obs.ndim != 2 or obs.shape[1] != self.obs_dim or obs.dtype.kind not in "fiu":
+            raise ConfigError(
+                f"{self.name}: observations must be a real array (k, {self.obs_dim}), got {obs.dtype} {obs.shape}"
+            )
+        idx = self._all_slots if slots is None else self._slots(slots)
+        if idx.size != obs.shape[0]:
+            raise ConfigError(
+                f"{self.name}: {obs.shape[0]} observation rows for {idx.size} slots"
+                + ("" if slots is not None else f" (num_slots = {self.num_slots}; pass slots= for a subset)")
+            )
+        if truth is not None:
+            truth = {k: np.asarray(truth[k], dtype=np.float64).reshape(idx.size, 4) for k in ("effectiveness", "bias")}
+        return self._actions(idx, obs.astype(np.float64, copy=False), truth if self.privileged else None)
+
+    def predict(self, observation, state=None, episode_start=None, deterministic: bool = True):
+        """SB3's ``policy.predict``: actions for every slot of an SB3 vec env's observation (num_slots, D);
+        ``episode_start`` (num_slots,) bool resets the slots whose episode starts. Returns ``(actions, None)``."""
+        if episode_start is not None:
+            starts = np.flatnonzero(np.asarray(episode_start, dtype=bool))
+            if starts.size:
+                self.reset(slots=starts)
+        return self.act_array(observation), None
+
+    def diagnostics(self) -> dict[str, dict[str, np.ndarray]]:
+        """Per-agent internal signals (observer estimates for policies with an observer)."""
+        return {}
+
+    # -- internals
+    def _full_reset(self) -> None:
+        self._reset_state()
+        self._initial_rows = []
+        if self.num_slots:
+            for holder in (self, *self._components()):
+                for name in holder.slot_state:
+                    arr = getattr(holder, name)
+                    self._initial_rows.append((arr, arr[0].copy()))
+
+    def _slots(self, slots) -> np.ndarray:
+        ids = np.atleast_1d(np.asarray(slots))
+        if ids.ndim != 1 or ids.dtype.kind not in "iu" or (ids.size and (ids.min() < 0 or ids.max() >= self.num_slots)):
+            raise ConfigError(f"{self.name}: slots must be integers in 0..{self.num_slots - 1}, got {slots!r}")
+        return ids.astype(np.int64, copy=False)
+
+    def _actions(self, idx: np.ndarray, obs: np.ndarray, truth: dict | None) -> np.ndarray:
+        """Actions (k, 4) float32 from the thrust commands of :meth:`_act`."""
+        thrust = self._act(idx, obs, truth)
+        return np.clip(thrust * (2.0 / self.fmax) - 1.0, -1.0, 1.0).astype(np.float32)
 
     def _stack(self, observations: dict[str, np.ndarray]) -> tuple[list[str], np.ndarray, np.ndarray]:
         """The agents' names, their indices in ``env.possible_agents`` and their observations (n, D) float64."""
@@ -72,16 +150,16 @@ class Policy:
         idx = np.fromiter((self.index[a] for a in names), dtype=np.int64, count=len(names))
         return names, idx, np.stack([np.asarray(observations[a], dtype=np.float64) for a in names])
 
-    def diagnostics(self) -> dict[str, dict[str, np.ndarray]]:
-        """Per-agent internal signals (observer estimates for policies with an observer)."""
-        return {}
-
     # -- for subclasses
     def _reset_state(self) -> None:
         pass
 
-    def _act(self, idx: np.ndarray, obs: np.ndarray, infos: dict | None, names: list[str]) -> np.ndarray:
-        """Motor thrust commands (n, 4) [N] for the agents ``idx`` with observations ``obs`` (n, D)."""
+    def _components(self) -> tuple:
+        """Objects holding more per-slot state (each with a ``slot_state`` tuple of array names)."""
+        return ()
+
+    def _act(self, idx: np.ndarray, obs: np.ndarray, truth: dict | None) -> np.ndarray:
+        """Motor thrust commands (k, 4) [N] for the slots ``idx`` with observations ``obs`` (k, D)."""
         raise NotImplementedError
 
 

@@ -123,6 +123,7 @@ class FTCCascade(Policy):
 
     name = "nominal"
     observer_cls = None
+    slot_state = ("saturated", "lam_hat", "bias_hat", "detected")
 
     def __init__(self, env, formation_gains: FormationGains | None = None, ismc_gains: ISMCGains | None = None,
                  observer_gains: ObserverGains | None = None, **params) -> None:  # fmt: skip
@@ -132,7 +133,7 @@ class FTCCascade(Policy):
         self._model = (p.mass, p.gravity, p.inertia_matrix(), np.array(p.drag_angular), p.mixer_inverse())
 
     def _reset_state(self) -> None:
-        n = len(self.agents)
+        n = self.num_slots
         self.outer = FormationLoop(self.d, self.dt, self._fg)
         self.outer.reset(n)
         self.ismc = IntegralSMC(self.params, self.dt, self._ig)
@@ -146,8 +147,11 @@ class FTCCascade(Policy):
         self.detected = np.zeros((n, 4), dtype=bool)
         self.last = {}
 
-    def _act(self, idx, obs, infos, names):
-        lam, bias, active = self._fault_estimate(idx, obs, infos, names)
+    def _components(self):
+        return (self.outer, self.ismc) + ((self.observer,) if self.observer is not None else ())
+
+    def _act(self, idx, obs, truth):
+        lam, bias, active = self._fault_estimate(idx, obs, truth)
         k = len(idx)
         cmd, S, F_des, vw, y_ref = (
             np.empty((k, 4)),
@@ -161,12 +165,12 @@ class FTCCascade(Policy):
                         self.outer.psi_ref, self.outer.initialized, self.ismc.G, self.ismc.gains.integral_limit,
                         self.ismc.integral, self.ismc.started, self.saturated, m, g, J, kw, Minv, self.fmax, cmd, S,
                         F_des, vw, y_ref)  # fmt: skip
-        # the last step's internals, rows in the order of the agents acted for (``names``)
-        self.last = {"agents": list(names), "S": S, "F_des": F_des, "v_star": vw[:, 0], "w_star": vw[:, 1],
+        # the last step's internals, rows in the order of the slots acted for (``slots``)
+        self.last = {"slots": idx.copy(), "S": S, "F_des": F_des, "v_star": vw[:, 0], "w_star": vw[:, 1],
                      "y_ref": y_ref}  # fmt: skip
         return cmd
 
-    def _fault_estimate(self, idx, obs, infos, names):
+    def _fault_estimate(self, idx, obs, truth):
         """``(lambda, bias, active)`` (k, 4) used for compensation; none for the nominal cascade."""
         k = len(idx)
         return np.ones((k, 4)), np.zeros((k, 4)), np.zeros((k, 4), dtype=np.bool_)
@@ -182,7 +186,7 @@ class SMOFTC(FTCCascade):
     name = "smo_ftc"
     observer_cls = QuadReducedOrderSMO
 
-    def _fault_estimate(self, idx, obs, infos, names):
+    def _fault_estimate(self, idx, obs, truth):
         o = split_observation(obs)
         lam, bias, det = self.observer.update(idx, obs[:, :12], applied_thrust(o, self.fmax))
         self.lam_hat[idx], self.bias_hat[idx], self.detected[idx] = lam, bias, det
@@ -216,13 +220,15 @@ class OracleFTC(FTCCascade):
     name = "oracle_ftc"
     privileged = True
 
-    def _fault_estimate(self, idx, obs, infos, names):
-        if infos is None:
+    def _fault_estimate(self, idx, obs, truth):
+        if truth is None:
             from swarm_env.errors import ConfigError
 
-            raise ConfigError("oracle_ftc reads the true fault from infos: call policy.act(observations, infos)")
-        lam = np.stack([infos[a]["fault"]["effectiveness"] for a in names])
-        bias = np.stack([infos[a]["fault"]["bias"] for a in names])
+            raise ConfigError(
+                "oracle_ftc reads the true fault: call policy.act(observations, infos), or policy.act_array(obs, "
+                "truth={'effectiveness': ..., 'bias': ...})"
+            )
+        lam, bias = truth["effectiveness"], truth["bias"]
         active = (lam != 1.0) | (bias != 0.0)
         self.lam_hat[idx], self.bias_hat[idx], self.detected[idx] = lam, bias, active
         return lam, bias, active.astype(np.bool_)

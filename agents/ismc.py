@@ -122,6 +122,8 @@ def ismc_step_one(k, pos_z, vel_z, att, w, y_ref, dy_ref, integral, started, fre
 class IntegralSMC:
     """Per-agent state of the integral SMC and an array interface to :func:`ismc_step_one`."""
 
+    slot_state = ("integral", "started")
+
     def __init__(self, params: QuadParams, dt: float, gains: ISMCGains | None = None) -> None:
         self.params = params
         self.dt = dt

@@ -131,6 +131,8 @@ def formation_step_one(k, e_f, e_l, slot_f, slot_l, psi, leader_psi, leader_v, l
 class FormationLoop:
     """Per-agent state of the outer loop (integrators of ``(e_f, e_l)``, heading references)."""
 
+    slot_state = ("integral", "psi_ref", "initialized")
+
     def __init__(self, d: float, dt: float, gains: FormationGains | None = None) -> None:
         eq20_inverse(0.0, 0.0, d)  # validates d
         self.d = d

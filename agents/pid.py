@@ -59,6 +59,8 @@ class PIDCascade:
         self.J = np.array(params.inertia)
         self.reset(n)
 
+    slot_state = ("integral", "att_integral")
+
     def reset(self, n: int) -> None:
         self.integral = np.zeros((n, 3))
         self.att_integral = np.zeros((n, 3))
@@ -109,9 +111,12 @@ class PIDPolicy(Policy):
         super().__init__(env, **params)
 
     def _reset_state(self) -> None:
-        self.cascade = PIDCascade(self.params, self.dt, len(self.agents), self._gains)
+        self.cascade = PIDCascade(self.params, self.dt, self.num_slots, self._gains)
 
-    def _act(self, idx, obs, infos, names):
+    def _components(self):
+        return (self.cascade,)
+
+    def _act(self, idx, obs, truth):
         o = split_observation(obs)
         pos_ref, vel_ref, yaw_ref, rate_ref = slot_reference(leader_message(o), o["slot"], self.d)
         return self.cascade(idx, o["position"], o["velocity"], o["attitude"], o["rates"], pos_ref, vel_ref, yaw_ref,

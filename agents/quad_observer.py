@@ -225,6 +225,8 @@ def _observer_kernel(idx, Y, U, full, started, F, y_prev, y_hat, e_prev, v_prev,
 class QuadReducedOrderSMO:
     """Reduced-order SMO fault observer (batched over agents); see the module docstring."""
 
+    slot_state = ("started", "F", "F_bar", "y_prev", "y_hat", "e", "v", "u_eq", "f_hat", "phi_hat", "over", "detected")
+
     order = "reduced"
     full = False
 

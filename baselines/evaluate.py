@@ -79,8 +79,7 @@ def rollout(policy_name: str, scenario: str | swarm_env.ScenarioConfig, seed: in
         agent_steps += len(live)
         last = getattr(policy, "last", {})
         if "y_ref" in last:
-            for r, a in enumerate(last["agents"]):
-                rec["y_ref"][k, idx[a]] = last["y_ref"][r]
+            rec["y_ref"][k, last["slots"]] = last["y_ref"]
         obs, rewards, terms, truncs, infos = env.step(actions)
         diag = policy.diagnostics()
         for a, info in infos.items():

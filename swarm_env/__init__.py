@@ -9,7 +9,7 @@ from .config import Limits, SimConfig
 from .core import LEADER_NAMES, MEASUREMENT_NAMES, MESSAGE_NAMES, SwarmSim
 from .disturbances import ParamUncertainty, SensorNoise, Turbulence
 from .dynamics import STATUS_NAMES
-from .env import OBS_LAYOUT, OBS_NAMES, SwarmParallelEnv, TaskLayer, env, parallel_env, raw_env
+from .env import OBS_DIM, OBS_LAYOUT, OBS_NAMES, SwarmParallelEnv, TaskLayer, env, parallel_env, raw_env
 from .errors import (
     ActionError,
     ConfigError,
@@ -63,6 +63,7 @@ def __getattr__(name: str):
 _register()
 
 __all__ = [
+    "OBS_DIM",
     "OBS_LAYOUT",
     "OBS_NAMES",
     "PARALLEL_ENV_ID",

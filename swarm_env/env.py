@@ -199,10 +199,11 @@ def _observe(meas, msg, offsets, d, cmd, fmax, oracle, lam, bias, envs, out):
 @nb.njit(cache=True)
 def _rewards(ferr, state, cmd, prev_cmd, hover, fmax, w, alive, status, t, episode_steps, live, out, term, trunc):
     """One task step over (E, N): per-agent reward (see ``RewardWeights``; ``w`` = [alive, formation, height, tilt,
-    effort, effort_rate, crash, collision, exponential, 1/formation_scale, 1/height_scale, 1/tilt_scale^2]) into
+    effort, effort_rate, crash, collision, shape code (0 linear, 1 exponential, 2 inverse), 1/formation_scale,
+    1/height_scale, 1/tilt_scale^2]) into
     ``out``; ``term`` = crashed this step (``live`` and not ``alive``); ``trunc`` = the episode length
     ``t[e] >= episode_steps`` reached by a live agent that did not crash; then ``live &= alive``."""
-    exponential = w[8] > 0.5
+    shape = int(w[8] + 0.5)
     for e in range(ferr.shape[0]):
         timeout = t[e] >= episode_steps
         for n in range(ferr.shape[1]):
@@ -216,8 +217,10 @@ def _rewards(ferr, state, cmd, prev_cmd, hover, fmax, w, alive, status, t, episo
                     + w[3] * w[11] * (state[e, n, 6] ** 2 + state[e, n, 7] ** 2) + w[4] * eff / 4.0
                     + w[5] * rate / 4.0)  # fmt: skip
             crashed_now = live[e, n] and not alive[e, n]
-            if exponential:  # in (0, alive] while flying: any flight beats a crash
+            if shape == 1:  # in (0, alive] while flying: any flight beats a crash
                 r = -(w[7] if status[e, n] == STATUS_COLLISION else w[6]) if crashed_now else w[0] * np.exp(-cost)
+            elif shape == 2:  # also in (0, alive], heavy-tailed
+                r = -(w[7] if status[e, n] == STATUS_COLLISION else w[6]) if crashed_now else w[0] / (1.0 + cost)
             else:  # the original linear form
                 r = w[0] - cost
                 if crashed_now:
@@ -254,7 +257,7 @@ class TaskLayer:
         self.hover = float(sim.params.hover_thrust)
         self.episode_steps = int(config.episode_steps)
         rw = config.reward_weights
-        self.w = np.array([*(getattr(rw, k) for k in _REWARD_TERMS), float(rw.shape == "exponential"),
+        self.w = np.array([*(getattr(rw, k) for k in _REWARD_TERMS), rw.shape_code,
                            1.0 / rw.formation_scale, 1.0 / rw.height_scale, 1.0 / rw.tilt_scale**2])  # fmt: skip
         self.d = float(config.formation.control_offset)
         self.obs = np.zeros((E, N, self.obs_dim), dtype=np.float32)
@@ -393,6 +396,11 @@ class SwarmParallelEnv(ParallelEnv):
 
     @property
     def num_followers(self) -> int:
+        return self.config.num_followers
+
+    @property
+    def num_slots(self) -> int:
+        """Rows of the batched policy interface (``agents`` policies' ``act_array``): one per follower."""
         return self.config.num_followers
 
     # ----------------------------------------------------------------- reset / step
@@ -550,11 +558,24 @@ class SwarmParallelEnv(ParallelEnv):
         self._residual.reset(seed=seed)
 
     def _residual_base(self) -> np.ndarray:
-        obs = {a: self.task.obs[0, self.agent_name_mapping[a]] for a in self.agents}
-        act = self._residual.act(obs)
+        """The base policy's thrust commands (N, 4) [N] for the live agents (hover for the others), in float64
+        as the vector faces compute them; a batched policy (``act_array``) acts on the rows of the live agents."""
         base = np.full((self.num_followers, 4), self._hover)
-        for a, v in act.items():
-            base[self.agent_name_mapping[a]] = (np.clip(v, -1.0, 1.0) + 1.0) * (0.5 * self._fmax)
+        policy = self._residual
+        if hasattr(policy, "act_array"):
+            idx = np.array([self.agent_name_mapping[a] for a in self.agents], dtype=np.int64)
+            truth = None
+            if getattr(policy, "privileged", False):
+                f = self.sim.fault_state()
+                truth = {k: f[k][0, idx] for k in ("effectiveness", "bias")}
+            act = np.asarray(policy.act_array(self.task.obs[0, idx], slots=idx, truth=truth), dtype=np.float64)
+            base[idx] = (np.clip(act, -1.0, 1.0) + 1.0) * (0.5 * self._fmax)
+            return base
+        obs = {a: self.task.obs[0, self.agent_name_mapping[a]] for a in self.agents}
+        for a, v in policy.act(obs).items():
+            base[self.agent_name_mapping[a]] = (np.clip(np.asarray(v, dtype=np.float64), -1.0, 1.0) + 1.0) * (
+                0.5 * self._fmax
+            )
         return base
 
     # ----------------------------------------------------------------- rendering

@@ -37,6 +37,10 @@ class RewardWeights:
       (``-collision``) on the step an agent crashes. Every step in the air earns something and a crash ends
       the earning and costs a penalty, so staying alive is always better than crashing, and flying in
       formation (``c ~ 0``) best; a policy cannot gain by ending a poorly flown episode early.
+    * ``shape="inverse"``: ``r = alive / (1 + c)``, in ``(0, alive]`` like the exponential form (the same
+      ordering of flight over crashes) but with heavy tails: far from its slot (``c >> 1``) a vehicle still
+      earns ``~alive / c``, so moving back towards the slot pays where ``exp(-c)`` is flat (a learning signal
+      for early policies that drift away).
     * ``shape="linear"``: the original ``r = alive - c`` (the scales then multiply the weights; use
       :meth:`linear` for the original weights), minus ``crash``/``collision`` on the crash step. Its per-step
       reward turns negative in drifting flight, which taught early policies to crash.
@@ -45,7 +49,7 @@ class RewardWeights:
     ``exp(-1)`` of the step's reward with a unit weight); the effort terms are fractions of ``F_max``.
 
     Validation: every weight finite with ``|w| <= 1e6`` (either sign); scales in (0, 1e3]; ``shape`` one of
-    ``"exponential"``, ``"linear"``.
+    ``"exponential"``, ``"linear"``, ``"inverse"``.
     """
 
     alive: float = 1.0
@@ -74,6 +78,11 @@ class RewardWeights:
                                    MAX_REWARD_WEIGHT)  # fmt: skip
                 object.__setattr__(self, f.name, value)
 
+    @property
+    def shape_code(self) -> float:
+        """The reward kernel's code of ``shape`` (0 linear, 1 exponential, 2 inverse)."""
+        return _SHAPE_CODES[self.shape]
+
     @classmethod
     def linear(cls) -> RewardWeights:
         """The original linear reward: ``r = 1 - ||e|| - 2 |e_h| - 0.5 (phi^2 + theta^2) - 0.1 effort
@@ -82,7 +91,8 @@ class RewardWeights:
                    collision=50.0, shape="linear", formation_scale=1.0, height_scale=1.0, tilt_scale=1.0)  # fmt: skip
 
 
-REWARD_SHAPES = ("exponential", "linear")
+REWARD_SHAPES = ("exponential", "linear", "inverse")
+_SHAPE_CODES = {"linear": 0.0, "exponential": 1.0, "inverse": 2.0}
 
 
 @dataclass(frozen=True)

@@ -12,8 +12,11 @@ construction of SB3's per-slot info dicts.
   :class:`~swarm_env.gym_env.SingleVehicleEnv`), the vector entry point of ``"swarm_env/SingleFollower-v0"``
   (``gymnasium.make_vec(..., vectorization_mode="vector_entry_point")``), NEXT_STEP autoreset.
 
-Only ``action_mode="motors"`` is supported here (``"residual"`` needs the reference policy in a batched
-form; it raises :class:`~swarm_env.errors.ConfigError`).
+``action_mode="residual"`` composes a batched base policy given from outside (``swarm_env`` never imports
+``agents``): ``agents.residual_vec_env(scenario, num_envs, base="smo_ftc")``, or ``vec_env(...,
+action_mode="residual", base_policy=...)`` with a policy that has ``act_array(obs)`` and ``reset(slots=...)``
+(every ``agents`` policy) or a factory ``policy(venv)``. The action is the correction the ParallelEnv's
+residual mode applies (``clip(base + a * residual_scale * F_max, 0, F_max)``), slot for slot identical.
 """
 
 from __future__ import annotations
@@ -56,21 +59,47 @@ def _motor_commands(actions, active, hover, fmax, out):
                     out[e, n, k] = hover
 
 
-def _check_motors(config: ScenarioConfig, face: str) -> None:
-    if config.action_mode != "motors":
+@nb.njit(cache=True)
+def _residual_commands(actions, base, active, hover, fmax, scale, out):
+    """Residual-mode actions (E * N, 4) over the base policy's actions ``base`` (E * N, 4) -> thrust commands
+    ``out`` (E, N, 4) [N], exactly as the ParallelEnv maps them: ``clip(F_base + clip(a, -1, 1) scale F_max, 0,
+    F_max)`` with ``F_base = (clip(a_base, -1, 1) + 1) / 2 F_max``; inactive slots get the hover thrust."""
+    E, N = active.shape
+    half = 0.5 * fmax
+    step = scale * fmax
+    for e in range(E):
+        for n in range(N):
+            i = e * N + n
+            if active[e, n]:
+                for k in range(4):
+                    a = min(max(np.float64(actions[i, k]), -1.0), 1.0)
+                    b = (min(max(np.float64(base[i, k]), -1.0), 1.0) + 1.0) * half
+                    out[e, n, k] = min(max(b + a * step, 0.0), fmax)
+            else:
+                for k in range(4):
+                    out[e, n, k] = hover
+
+
+def _check_base(config: ScenarioConfig, base_policy, face: str) -> None:
+    if config.action_mode == "residual" and base_policy is None:
         raise ConfigError(
-            f"action_mode={config.action_mode!r} is not supported by the {face} yet (only 'motors'); use "
-            f"swarm_env.parallel_env(action_mode={config.action_mode!r}) for residual RL"
+            f"action_mode='residual' corrects a base policy's command and the {face} was given none: use "
+            f"agents.residual_vec_env(scenario, num_envs, base='smo_ftc', **overrides), or pass base_policy= (a "
+            f"batched policy with act_array(obs) and reset(slots=...), or a factory policy(venv))"
+        )
+    if config.action_mode != "residual" and base_policy is not None:
+        raise ConfigError(
+            f"base_policy is only used with action_mode='residual' (got action_mode={config.action_mode!r})"
         )
 
 
 class _Batched:
     """What both vector faces share: the simulator, the task layer, spaces, action checks and rendering."""
 
-    def _setup(self, config: ScenarioConfig, num_envs: int, face: str, threads: int | None) -> None:
+    def _setup(self, config: ScenarioConfig, num_envs: int, face: str, threads: int | None, base_policy) -> None:
         if not isinstance(config, ScenarioConfig):
             raise ConfigError(f"config must be a ScenarioConfig, got {type(config).__name__}")
-        _check_motors(config, face)
+        _check_base(config, base_policy, face)
         if not (isinstance(num_envs, (int, np.integer)) and not isinstance(num_envs, bool) and num_envs >= 1):
             raise ConfigError(f"num_envs must be an integer >= 1, got {num_envs!r}")
         self.config = config
@@ -85,6 +114,45 @@ class _Batched:
         self._cmd_buf = np.zeros((self.sim.num_envs, self.num_followers, 4))
         self._has_reset = False
         self._renderer = None
+        self._base = None
+        self._residual_scale = float(config.residual_scale)
+
+    def _attach_base(self, base_policy) -> None:
+        """The residual mode's base policy (built by a factory with this env once its spaces exist)."""
+        if base_policy is None:
+            return
+        if not hasattr(base_policy, "act_array"):
+            base_policy = base_policy(self)
+        if not (callable(getattr(base_policy, "act_array", None)) and callable(getattr(base_policy, "reset", None))):
+            raise ConfigError(
+                f"base_policy must be a batched policy with act_array(obs) and reset(slots=...) (any agents policy), "
+                f"got {type(base_policy).__name__}"
+            )
+        if getattr(base_policy, "num_slots", self.num_slots) != self.num_slots:
+            raise ConfigError(
+                f"base_policy was built for {base_policy.num_slots} slots, this env has {self.num_slots}; build it "
+                f"with this env (pass a factory: base_policy=lambda venv: agents.make('smo_ftc', venv))"
+            )
+        self._base = base_policy
+
+    @property
+    def base_policy(self):
+        """The policy whose command the residual action corrects (``action_mode="residual"``), else None."""
+        return self._base
+
+    def _commands(self, a: np.ndarray, obs: np.ndarray, active: np.ndarray) -> None:
+        """Thrust commands of this step into ``self._cmd_buf`` from the actions ``a`` (slots, 4), the slots'
+        current observations ``obs`` (slots, D) (for the base policy) and the acting slots ``active`` (E, N)."""
+        task = self.task
+        if self._base is None:
+            _motor_commands(a, active, task.hover, task.fmax, self._cmd_buf)
+            return
+        truth = None
+        if getattr(self._base, "privileged", False):
+            f = self.sim.fault_state()
+            truth = {k: f[k].reshape(-1, 4) for k in ("effectiveness", "bias")}
+        base = self._base.act_array(obs, truth=truth)
+        _residual_commands(a, base, active, task.hover, task.fmax, self._residual_scale, self._cmd_buf)
 
     def _actions(self, actions, slots: int) -> np.ndarray:
         a = np.asarray(actions)
@@ -145,7 +213,8 @@ class SwarmVecEnv(_Batched, VecEnv):
     reward, its terminal observation, also returned as its observation), then its slot is *frozen* until its
     env resets: reward 0, actions ignored (the vehicle is down), observation its last observation,
     ``done`` False and ``infos[i]["frozen"] = True``. The env's reset step is still frozen for it (reward 0,
-    action ignored) but returns the new episode's first observation; no ``done`` is reported again. Frozen
+    action ignored) but returns the new episode's first observation; no ``done`` is reported again.
+    ``venv.autoreset = False`` (for evaluation) keeps an ended env ended, every slot frozen, until ``reset()``. Frozen
     steps belong to no episode: ``VecMonitor`` counts one episode per ``done`` and its returns are exact
     (frozen rewards are 0), but its lengths ``l`` of a slot's next episode include the frozen steps before
     it; ``infos[i]["episode_steps"]`` is exact.
@@ -159,19 +228,22 @@ class SwarmVecEnv(_Batched, VecEnv):
     """
 
     def __init__(self, config: ScenarioConfig, num_envs: int = 1, render_mode: str | None = None,
-                 threads: int | None = None) -> None:  # fmt: skip
+                 threads: int | None = None, base_policy=None) -> None:  # fmt: skip
         if render_mode not in (None, "rgb_array"):
             raise ConfigError(f"render_mode {render_mode!r} is not supported by the vec env; use 'rgb_array' or None")
         self.render_mode = render_mode
-        self._setup(config, num_envs, "SB3 vec env", threads)
+        self._setup(config, num_envs, "SB3 vec env", threads, base_policy)
         E, N = self.sim.num_envs, self.num_followers
         self.num_sim_envs = E
+        self.num_slots = E * N
         self._active = np.zeros((E, N), dtype=bool)
         self._obs_buf = np.zeros((E, N, self.obs_dim), dtype=np.float32)
         self._pending_seed: int | None = None
         self._actions_in: np.ndarray | None = None
+        self.autoreset = True
         super().__init__(E * N, self._single_obs_space, self._single_act_space)
         self.metadata = {"render_modes": ["rgb_array"], "render_fps": int(round(config.control_hz))}
+        self._attach_base(base_policy)
 
     @property
     def in_episode(self) -> np.ndarray:
@@ -186,6 +258,8 @@ class SwarmVecEnv(_Batched, VecEnv):
         self._active[:] = True
         self._obs_buf[:] = self.task.obs
         self._has_reset = True
+        if self._base is not None:
+            self._base.reset(seed=seed)
         self._reset_seeds()
         self._reset_options()
         return self._obs_buf.reshape(self.num_envs, self.obs_dim).copy()
@@ -203,11 +277,11 @@ class SwarmVecEnv(_Batched, VecEnv):
         task, sim = self.task, self.sim
         N, B, D = self.num_followers, self.num_envs, self.obs_dim
         active = self._active
-        _motor_commands(a, active, task.hover, task.fmax, self._cmd_buf)
+        self._commands(a, self._obs_buf.reshape(B, D), active)
         task.step(self._cmd_buf)
         rewards = np.where(active, task.rew, 0.0).reshape(B)
         np.copyto(self._obs_buf, task.obs, where=active[..., None])  # frozen slots keep their last observation
-        done = task.terminated | task.truncated  # only ever set for active slots
+        done = (task.terminated | task.truncated) & active
         frozen = ~active
         active &= ~done
         dones = done.reshape(B)
@@ -223,11 +297,13 @@ class SwarmVecEnv(_Batched, VecEnv):
                 info["TimeLimit.truncated"] = trunc[j]
                 info["episode_steps"] = steps[j]
             ended = np.flatnonzero(~active.any(axis=1))
-            if ended.size:
+            if ended.size and self.autoreset:
                 sim.reset(env_ids=ended)
                 task.reset(ended)
                 self._obs_buf[ended] = task.obs[ended]
                 active[ended] = True
+                if self._base is not None:
+                    self._base.reset(slots=(ended[:, None] * N + np.arange(N)).ravel())
         return self._obs_buf.reshape(B, D).copy(), rewards, dones, infos
 
     def seed(self, seed: int | None = None) -> Sequence[int | None]:
@@ -268,19 +344,22 @@ class SwarmVecEnv(_Batched, VecEnv):
 
 
 def vec_env(scenario: str | ScenarioConfig = "random_faults", num_envs: int = 1, action_mode: str = "motors",
-            render_mode: str | None = None, threads: int | None = None, **overrides) -> SwarmVecEnv:  # fmt: skip
+            render_mode: str | None = None, threads: int | None = None, *, base_policy=None,
+            **overrides) -> SwarmVecEnv:  # fmt: skip
     """The task as a Stable-Baselines3 VecEnv with ``num_envs x num_followers`` slots (see :class:`SwarmVecEnv`).
 
     Args:
         scenario: a scenario name (``swarm_env.scenarios()``) or a :class:`ScenarioConfig`.
         num_envs: number of formations ``E`` simulated in one batch.
-        action_mode: only ``"motors"`` (``"residual"`` raises :class:`ConfigError`).
+        action_mode: ``"motors"`` or ``"residual"`` (with ``base_policy``; ``agents.residual_vec_env`` composes it).
         render_mode: None or ``"rgb_array"`` (``render()`` returns env 0's frame either way).
         threads: numba threads of the simulator (see :class:`SwarmSim`).
+        base_policy: residual mode's base: a batched policy (``act_array``, ``reset(slots=...)``) or a factory
+            ``policy(venv)``.
         **overrides: fields of :class:`ScenarioConfig`.
     """
     config = make_scenario(scenario, action_mode=action_mode, **overrides)
-    return SwarmVecEnv(config, num_envs=num_envs, render_mode=render_mode, threads=threads)
+    return SwarmVecEnv(config, num_envs=num_envs, render_mode=render_mode, threads=threads, base_policy=base_policy)
 
 
 class SwarmVectorEnv(_Batched, gymnasium.vector.VectorEnv):
@@ -297,11 +376,12 @@ class SwarmVectorEnv(_Batched, gymnasium.vector.VectorEnv):
     metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": ["rgb_array"], "render_fps": 50}
 
     def __init__(self, config: ScenarioConfig, num_envs: int = 1, render_mode: str | None = None,
-                 threads: int | None = None) -> None:  # fmt: skip
+                 threads: int | None = None, base_policy=None) -> None:  # fmt: skip
         if render_mode not in (None, "rgb_array"):
             raise ConfigError(f"render_mode {render_mode!r} is not supported by the vector env; use 'rgb_array'")
-        self._setup(single_follower(config), num_envs, "Gymnasium vector env", threads)
+        self._setup(single_follower(config), num_envs, "Gymnasium vector env", threads, base_policy)
         self.num_envs = self.sim.num_envs
+        self.num_slots = self.num_envs
         self.render_mode = render_mode
         self.metadata = dict(self.metadata, render_fps=int(round(config.control_hz)))
         self.single_observation_space = self._single_obs_space
@@ -309,6 +389,7 @@ class SwarmVectorEnv(_Batched, gymnasium.vector.VectorEnv):
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self._autoreset = np.zeros(self.num_envs, dtype=bool)
+        self._attach_base(base_policy)
 
     def reset(self, *, seed: int | Sequence[int] | None = None, options: dict | None = None):
         if isinstance(seed, Iterable):
@@ -328,6 +409,8 @@ class SwarmVectorEnv(_Batched, gymnasium.vector.VectorEnv):
         self.task.reset()
         self._autoreset[:] = False
         self._has_reset = True
+        if self._base is not None:
+            self._base.reset(seed=first)
         return self.task.obs[:, 0].copy(), {}
 
     def step(self, actions):
@@ -335,7 +418,7 @@ class SwarmVectorEnv(_Batched, gymnasium.vector.VectorEnv):
             raise NotResetError("step() called before reset(); call envs.reset(seed=...) first")
         a = self._actions(actions, self.num_envs)
         task = self.task
-        _motor_commands(a, task.live, task.hover, task.fmax, self._cmd_buf)
+        self._commands(a, task.obs[:, 0], task.live)
         task.step(self._cmd_buf)
         rew = task.rew[:, 0].copy()
         term = task.terminated[:, 0].copy()
@@ -344,6 +427,8 @@ class SwarmVectorEnv(_Batched, gymnasium.vector.VectorEnv):
             ids = np.flatnonzero(self._autoreset)
             self.sim.reset(env_ids=ids)
             task.reset(ids)
+            if self._base is not None:
+                self._base.reset(slots=ids)
             rew[ids] = 0.0
             term[ids] = False
             trunc[ids] = False
@@ -358,9 +443,9 @@ class SwarmVectorEnv(_Batched, gymnasium.vector.VectorEnv):
 
 
 def make_vector_env(num_envs: int = 1, scenario: str | ScenarioConfig = "random_faults",
-                    render_mode: str | None = None, threads: int | None = None,
+                    render_mode: str | None = None, threads: int | None = None, base_policy=None,
                     **overrides) -> SwarmVectorEnv:  # fmt: skip
     """Vector entry point of ``"swarm_env/SingleFollower-v0"``: ``gymnasium.make_vec(id, num_envs=E,
     vectorization_mode="vector_entry_point", scenario=..., **overrides)``."""
     return SwarmVectorEnv(make_scenario(scenario, **overrides), num_envs=num_envs, render_mode=render_mode,
-                          threads=threads)  # fmt: skip
+                          threads=threads, base_policy=base_policy)  # fmt: skip

@@ -354,3 +354,25 @@ def test_reward_makes_staying_alive_better_than_crashing_and_keeps_the_linear_fo
     assert episode(old, crash) > episode(old, stay) + 1000.0
     with pytest.raises(ConfigError, match=r"RewardWeights.shape"):
         RewardWeights(shape="quadratic")
+
+
+def test_reward_shapes_are_functions_of_one_cost():
+    """exponential r = exp(-c), inverse r = 1 / (1 + c), linear r = 1 - c for the same cost c, step by step."""
+    from swarm_env import RewardWeights
+
+    def rewards(shape):
+        w = RewardWeights(shape=shape, formation_scale=1.0, height_scale=1.0, tilt_scale=1.0, height=2.0, tilt=0.5,
+                          effort=0.1, effort_rate=0.5)  # fmt: skip
+        env = swarm_env.parallel_env("nominal", reward_weights=w, max_cycles=200)
+        env.reset(seed=4)
+        out = []
+        for k in range(200):
+            act = {a: np.full(4, 0.1 + 0.05 * np.sin(k / 7.0), np.float32) for a in env.agents}
+            out.append([r for _, r in sorted(env.step(act)[1].items())])
+        return np.array(out)
+
+    exp, inv, lin = rewards("exponential"), rewards("inverse"), rewards("linear")
+    cost = -np.log(exp)
+    assert cost.max() > 1.0  # drifting flight: the cost spans the interesting range
+    np.testing.assert_allclose(inv, 1.0 / (1.0 + cost), rtol=1e-9)
+    np.testing.assert_allclose(lin, 1.0 - cost, rtol=1e-9, atol=1e-9)

@@ -246,12 +246,13 @@ def test_smo_ftc_beats_the_uncompensated_cascade_and_survives_40_percent_loss():
 
 def test_policy_interface_and_diagnostics():
     env = swarm_env.parallel_env("random_faults", num_followers=3, param_uncertainty=True)
-    assert set(agents.POLICIES) == {"smo_ftc", "nominal", "pid", "oracle_ftc", "smo_ftc_full_order"}
+    assert set(agents.CLASSICAL) == {"smo_ftc", "nominal", "pid", "oracle_ftc", "smo_ftc_full_order"}
+    assert set(agents.POLICIES) == {*agents.CLASSICAL, "ppo", "ppo_residual"}
     with pytest.raises(swarm_env.ConfigError, match=r"unknown policy 'smc'; valid policies are smo_ftc"):
         agents.make("smc", env)
     with pytest.raises(swarm_env.ConfigError, match=r"unknown parameter\(s\) \['gain'\]"):
         agents.make("smo_ftc", env, gain=3)
-    for name in agents.POLICIES:
+    for name in agents.CLASSICAL:
         pol = agents.make(name, env)
         assert pol.params is env.params  # the nominal model, never the perturbed true one
         obs, infos = env.reset(seed=3)
@@ -272,7 +273,7 @@ def test_policy_interface_and_diagnostics():
                 assert d[a]["fault_detected"].dtype == bool
     oracle = agents.make("oracle_ftc", env)
     obs, _ = env.reset(seed=0)
-    with pytest.raises(swarm_env.ConfigError, match=r"reads the true fault from infos"):
+    with pytest.raises(swarm_env.ConfigError, match=r"reads the true fault"):
         oracle.act(obs)
 
 

@@ -90,9 +90,16 @@ def test_is_a_vec_env_with_slots_and_spaces():
     v.close()
 
 
-def test_residual_mode_is_refused():
-    with pytest.raises(ConfigError, match="residual"):
+def test_residual_mode_needs_a_batched_base_policy():
+    with pytest.raises(ConfigError, match=r"agents.residual_vec_env\(scenario, num_envs, base='smo_ftc'"):
         swarm_env.vec_env(num_envs=2, action_mode="residual")
+    with pytest.raises(ConfigError, match="base_policy is only used with action_mode='residual'"):
+        swarm_env.vec_env(num_envs=2, base_policy=lambda v: agents.make("pid", v))
+    other = swarm_env.vec_env("nominal", num_envs=3)
+    with pytest.raises(ConfigError, match="built for 6 slots, this env has 4"):
+        swarm_env.vec_env("nominal", num_envs=2, action_mode="residual", base_policy=agents.make("pid", other))
+    with pytest.raises(ConfigError, match="act_array"):
+        swarm_env.vec_env("nominal", num_envs=2, action_mode="residual", base_policy=lambda v: object())
 
 
 def test_timeouts_autoreset_and_terminal_observation():

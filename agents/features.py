@@ -1,0 +1,84 @@
+"""Observation features for learned policies: the env's observation made continuous and frame-aligned.
+
+The env's observation (``swarm_env.OBS_NAMES``) carries headings as angles in ``[-pi, pi)``. On the paper's
+route the leader drives its second leg at a heading of ``pi``, so the measured heading of a follower in
+formation flips between ``+pi`` and ``-pi`` from one step to the next (sensor noise of 2 mrad is enough): a
+jump of ``2 pi`` in two inputs of a neural network, where a controller that wraps its heading error sees
+nothing. Ground-frame velocities also need the heading to mean anything to a vehicle. :func:`features`
+rewrites the observation without discontinuities and in the vehicle's yaw frame (version ``"v1"``, 31 entries,
+plus the 8 oracle entries when present):
+
+====== ==================================== ===================================================================
+index  name                                 from the observation
+====== ==================================== ===================================================================
+0      h                                    height ``-z`` [m]
+1      vz                                   vertical velocity [m/s]
+2-3    phi, theta                           roll, pitch [rad]
+4-6    p, q, r                              body rates [rad/s]
+7-9    e_f, e_l, e_h                        formation errors [m]
+10     heading_error                        ``wrap(psi - psi_L)`` [rad]
+11-12  sin psi, cos psi                     the vehicle's heading, continuous
+13-14  v_fwd, v_lat                         velocity in the vehicle's yaw frame [m/s]
+15-16  leader_v_fwd, leader_v_lat           the leader's velocity in the vehicle's yaw frame [m/s]
+17-19  leader_omega, leader_speed, age      as observed
+20-23  cmd_rear .. cmd_right                previous applied command, normalised
+24-25  slot_f, slot_l                       the agent's offsets [m]
+26-27  x - leader_x, y - leader_y           position relative to the leader, ground frame [m]
+28-30  x, y, h_leader                       position in the arena [m], the leader's height [m]
+31-38  oracle entries                       unchanged (``oracle_observations=True`` only)
+====== ==================================== ===================================================================
+
+A learned policy records its feature version in its run's ``config.json``; ``agents.load`` applies the same map.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from swarm_env import OBS_DIM, OBS_LAYOUT
+
+VERSION = "v1"
+FEATURE_DIM = 31
+_P, _V, _A, _W, _E = (OBS_LAYOUT[k].start for k in ("position", "velocity", "attitude", "rates", "formation_error"))
+_LP, _LV, _LH = (OBS_LAYOUT[k].start for k in ("leader_position", "leader_velocity", "leader_heading"))
+_LW, _LS, _AGE = (OBS_LAYOUT[k].start for k in ("leader_turn_rate", "leader_speed", "leader_age"))
+_CMD, _SLOT = OBS_LAYOUT["prev_command"].start, OBS_LAYOUT["slot"].start
+
+
+def feature_dim(obs_dim: int) -> int:
+    """Length of the features of an observation of length ``obs_dim`` (30, or 38 with oracle entries)."""
+    return FEATURE_DIM + (obs_dim - OBS_DIM)
+
+
+def features(obs: np.ndarray) -> np.ndarray:
+    """Features (k, :func:`feature_dim`) float32 of observations ``obs`` (k, D); see the module docstring."""
+    o = np.asarray(obs, dtype=np.float64)
+    k = o.shape[0]
+    psi, psi_l = o[:, _A + 2], o[:, _LH]
+    c, s = np.cos(psi), np.sin(psi)
+    vx, vy = o[:, _V], o[:, _V + 1]
+    lvx, lvy = o[:, _LV], o[:, _LV + 1]
+    out = np.empty((k, feature_dim(o.shape[1])), dtype=np.float32)
+    out[:, 0] = -o[:, _P + 2]
+    out[:, 1] = o[:, _V + 2]
+    out[:, 2:4] = o[:, _A : _A + 2]
+    out[:, 4:7] = o[:, _W : _W + 3]
+    out[:, 7:10] = o[:, _E : _E + 3]
+    out[:, 10] = (psi - psi_l + np.pi) % (2.0 * np.pi) - np.pi
+    out[:, 11] = s
+    out[:, 12] = c
+    out[:, 13] = c * vx + s * vy
+    out[:, 14] = -s * vx + c * vy
+    out[:, 15] = c * lvx + s * lvy
+    out[:, 16] = -s * lvx + c * lvy
+    out[:, 17] = o[:, _LW]
+    out[:, 18] = o[:, _LS]
+    out[:, 19] = o[:, _AGE]
+    out[:, 20:24] = o[:, _CMD : _CMD + 4]
+    out[:, 24:26] = o[:, _SLOT : _SLOT + 2]
+    out[:, 26] = o[:, _P] - o[:, _LP]
+    out[:, 27] = o[:, _P + 1] - o[:, _LP + 1]
+    out[:, 28:30] = o[:, _P : _P + 2]
+    out[:, 30] = -o[:, _LP + 2]
+    out[:, FEATURE_DIM:] = o[:, OBS_DIM:]
+    return out
