@@ -34,6 +34,13 @@ SHIPPED = {"ppo": "ppo_motors", "ppo_residual": "ppo_residual"}
 """Shipped model name -> folder under :data:`MODELS`."""
 
 
+def algo_classes() -> dict:
+    """SB3 algorithm classes by ``baselines.train`` name."""
+    from stable_baselines3 import PPO, SAC, TD3
+
+    return {"ppo": PPO, "sac": SAC, "td3": TD3}
+
+
 def shipped_model(name: str) -> Path:
     """The run folder of the shipped model ``name``; a :class:`ConfigError` with the command that trains it when
     it is missing."""
@@ -84,12 +91,11 @@ class LearnedPolicy(Policy):
 
     def __init__(self, env, path, deterministic: bool = True, check_mode: bool = True) -> None:
         super().__init__(env)
-        from stable_baselines3 import PPO, SAC, TD3
 
         self.path = Path(path)
         model_path, stats_path, cfg = _find(self.path)
         algo = cfg.get("args", {}).get("algo")
-        classes = {"ppo": PPO, "sac": SAC, "td3": TD3}
+        classes = algo_classes()
         candidates = [classes[algo]] if algo in classes else list(classes.values())
         last = None
         for cls in candidates:

@@ -161,7 +161,14 @@ def bench_policy(seconds: float, repeats: int, emit) -> None:
             frames.append((obs, infos))
             obs, _, _, _, infos = env.step(pid.act(obs))
         recorded[n] = (env, frames)
-    for name in agents.POLICIES:
+    names = list(agents.CLASSICAL)
+    for name in ("ppo", "ppo_residual"):  # the shipped learned models, where present
+        try:
+            agents.make(name, recorded[2][0])
+            names.append(name)
+        except swarm_env.ConfigError:
+            print(f"{name:>20} (no shipped model)")
+    for name in names:
         cost = {}
         for n, (env, frames) in recorded.items():
             pol = agents.make(name, env)
@@ -252,9 +259,32 @@ def bench_vec(seconds: float, repeats: int, emit) -> None:
           f" {hcount[2] / hcount[0]:>16.1f}")  # fmt: skip
     print(f"{f'parallel_env {N} followers, random':>34} {p_agent:>14,.0f} {'':>13} {1e6 / prate:>9.1f}")
     print(f"ratio vec_env / parallel_env (agent-steps/s, random actions): {v_agent / p_agent:.1f}x")
+    # residual RL: the batched smo_ftc acts on all 2048 slots every step (act_array), the action corrects it
+    import agents
+
+    rvec = agents.residual_vec_env("random_faults", num_envs=E, base="smo_ftc")
+    rvec.seed(0)
+    rvec.reset()
+    rcount = [0, 0]
+
+    def rwork(rvec=rvec, rng=rng, rcount=rcount) -> int:
+        u = rng.uniform(-0.1, 0.1, (E * N, 4)).astype(np.float32)
+        rcount[1] += int(rvec.in_episode.sum())
+        rvec.step(u)
+        rcount[0] += 1
+        return 1
+
+    rsteps = _timed(rwork, seconds, repeats)
+    rrate = rsteps * rcount[1] / rcount[0]
+    print(f"{f'residual vec_env {E} x {N} (smo_ftc)':>34} {rrate:>14,.0f} {rsteps * E * N:>13,.0f} {1e6 / rsteps:>9.1f}")
+    obs = rvec.reset()
+    pol = agents.make("smo_ftc", rvec)
+    psteps = _timed(lambda: (pol.act_array(obs), 1)[1], seconds / 2, repeats)
+    print(f"smo_ftc act_array over {E * N} slots: {1e6 / psteps:.0f} us/call, {psteps * E * N:,.0f} agent-steps/s")
     emit(dict(bench="vec", envs=E, followers=N, vec_agent_steps_per_s=v_agent, vec_slot_steps_per_s=v_slot,
               vec_hover_agent_steps_per_s=hrate, parallel_agent_steps_per_s=p_agent,
-              ratio=v_agent / p_agent))  # fmt: skip
+              ratio=v_agent / p_agent, residual_agent_steps_per_s=rrate,
+              smo_ftc_act_array_agent_steps_per_s=psteps * E * N))  # fmt: skip
 
 
 SECTIONS = {"core": bench_core, "env": bench_env, "policy": bench_policy, "vec": bench_vec}

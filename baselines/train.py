@@ -47,6 +47,7 @@ def _merge(base: dict, extra: dict) -> dict:
 def load_config(path: Path | None) -> dict:
     """The default hyperparameters with ``path`` (TOML) merged over them."""
     cfg = tomllib.loads(DEFAULT_CONFIG.read_text())
+    cfg.setdefault("env", {})
     if path is not None:
         try:
             cfg = _merge(cfg, tomllib.loads(Path(path).read_text()))
@@ -78,6 +79,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--algo", choices=ALGOS, default="ppo")
     ap.add_argument("--scenario", choices=swarm_env.scenarios(), default="nominal")
     ap.add_argument("--action-mode", choices=("motors", "residual"), default="motors")
+    ap.add_argument("--base", choices=_policy_names(), default="smo_ftc",
+                    help="residual mode: the policy whose command the action corrects")
     ap.add_argument("--timesteps", type=positive_int, default=2_000_000, help="environment steps of all slots")
     ap.add_argument("--num-envs", type=positive_int, default=1024, help="swarms stepped together (x followers)")
     ap.add_argument("--seed", type=int, default=0)
@@ -91,36 +94,94 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                     help="stop after this wall time (the model and statistics are saved as at the end)")
     ap.add_argument("--no-progress", action="store_true", help="no progress bar")
     args = ap.parse_args(argv)
-    if args.action_mode == "residual":
-        ap.error("--action-mode residual: the batched VecEnv has no residual mode yet (swarm_env.vec_env raises); "
-                 "use --action-mode motors")  # fmt: skip
     if args.resume is not None:
         run = args.resume.parent.parent
         saved = json.loads((run / "config.json").read_text())
-        for key in ("algo", "scenario", "action_mode", "num_envs", "seed"):
-            setattr(args, key, saved["args"][key])
+        for key in ("algo", "scenario", "action_mode", "num_envs", "seed", "base"):
+            setattr(args, key, saved["args"].get(key, "smo_ftc" if key == "base" else None))
         args.out = run
     if args.out is None:
         args.out = output_dir(f"runs/{args.algo}_{args.scenario}")
     return args
 
 
-def make_envs(args, cfg: dict):
-    """The training VecEnv (VecNormalize over VecMonitor over swarm_env.vec_env) and the held-out eval VecEnv."""
-    from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
+def _policy_names() -> list[str]:
+    import agents
 
+    return [n for n in agents.CLASSICAL if not agents.POLICIES[n].privileged]
+
+
+def task_vec_env(args, num_envs: int, overrides: dict):
+    """``swarm_env.vec_env`` of the run (``agents.residual_vec_env`` over ``--base`` in residual mode), with the
+    config's ``[env]`` overrides of the scenario."""
+    import agents
     import swarm_env
 
+    if args.action_mode == "residual":
+        return agents.residual_vec_env(args.scenario, num_envs=num_envs, base=args.base, **overrides)
+    return swarm_env.vec_env(args.scenario, num_envs=num_envs, action_mode=args.action_mode, **overrides)
+
+
+def center_initial_action(model, algo: str, action: float) -> None:
+    """Start the policy's mean action at ``action`` (every motor) with small output weights: in motors mode
+    the hover command, so the first rollouts fly instead of falling (``a = 0`` is half of ``F_max``, below
+    hover). PPO's Gaussian mean is affine; SAC's and TD3's actions are tanh-squashed (bias ``atanh``)."""
+    import numpy as np
+    import torch
+
+    with torch.no_grad():
+        if algo == "ppo":
+            layer, bias = model.policy.action_net, action
+        elif algo == "sac":
+            layer, bias = model.actor.mu, float(np.arctanh(action))
+        else:  # td3: the last Linear before the Tanh
+            layer, bias = model.actor.mu[-2], float(np.arctanh(action))
+        layer.weight.mul_(0.01)
+        layer.bias.fill_(bias)
+        if algo == "td3":
+            model.actor_target.load_state_dict(model.actor.state_dict())
+
+
+def _features_wrapper():
+    import gymnasium
+    import numpy as np
+    from stable_baselines3.common.vec_env import VecEnvWrapper
+
+    from agents.features import feature_dim, features
+
+    class VecFeatures(VecEnvWrapper):
+        """The policy's observation features (``agents.features``) in place of the env's observations (also in
+        ``infos[i]["terminal_observation"]``), before normalisation."""
+
+        def __init__(self, venv) -> None:
+            n = feature_dim(venv.observation_space.shape[0])
+            super().__init__(venv, observation_space=gymnasium.spaces.Box(-np.inf, np.inf, (n,), np.float32))
+
+        def reset(self):
+            return features(self.venv.reset())
+
+        def step_wait(self):
+            obs, rew, done, infos = self.venv.step_wait()
+            for info in infos:
+                if "terminal_observation" in info:
+                    info["terminal_observation"] = features(info["terminal_observation"][None])[0]
+            return features(obs), rew, done, infos
+
+    return VecFeatures
+
+
+def make_envs(args, cfg: dict):
+    """The training VecEnv (VecNormalize over VecMonitor over swarm_env.vec_env)."""
+    from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
+
     norm = cfg["normalize"]
-    train = VecMonitor(swarm_env.vec_env(args.scenario, num_envs=args.num_envs, action_mode=args.action_mode))
+    train = VecMonitor(task_vec_env(args, args.num_envs, cfg["env"]))
+    if cfg["features"]["version"]:
+        train = _features_wrapper()(train)
     train.seed(args.seed)
     train = VecNormalize(train, norm_obs=norm["norm_obs"], norm_reward=norm["norm_reward"],
                          clip_obs=norm["clip_obs"], gamma=norm["gamma"])  # fmt: skip
-    n_eval = max(1, min(args.num_envs, args.eval_episodes))
-    ev = VecMonitor(swarm_env.vec_env(args.scenario, num_envs=n_eval, action_mode=args.action_mode))
-    ev.seed(args.seed + EVAL_SEED_OFFSET)
-    ev = VecNormalize(ev, norm_obs=norm["norm_obs"], norm_reward=False, clip_obs=norm["clip_obs"], training=False)
-    return train, ev
+    return train
 
 
 def algo_class(name: str):
@@ -132,16 +193,28 @@ def algo_class(name: str):
 def main(argv: list[str] | None = None) -> Path:
     args = parse_args(argv)
     cfg = load_config(args.config)
+    if args.resume is not None:  # the run's own environment, features and initialisation
+        saved = json.loads((args.out / "config.json").read_text())
+        for key in ("env", "features", "init"):
+            if key in saved:
+                cfg[key] = saved[key]
+    from swarm_env.errors import SwarmEnvError
+
+    try:
+        swarm_scenario(args.scenario, cfg["env"])
+    except (SwarmEnvError, TypeError) as e:
+        raise SystemExit(f"train.py: error: the [env] overrides of the config do not make a scenario: {e}") from None
     import numpy as np
     import stable_baselines3
     import torch
-    from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback, EvalCallback
+    from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback
     from stable_baselines3.common.noise import NormalActionNoise
     from stable_baselines3.common.vec_env import VecNormalize
 
     WallClockLimit = _wall_clock_limit()
+    TaskEval = _task_eval()
     out: Path = args.out
-    train, ev = make_envs(args, cfg)
+    train = make_envs(args, cfg)
     slots = train.num_envs
     cls = algo_class(args.algo)
     hyper = dict(cfg[args.algo])
@@ -156,11 +229,18 @@ def main(argv: list[str] | None = None) -> Path:
         if args.algo == "ppo":  # a mini-batch no larger than a rollout (small --num-envs)
             hyper["batch_size"] = min(hyper.get("batch_size", 64), hyper.get("n_steps", 2048) * slots)
         model = cls("MlpPolicy", train, seed=args.seed, tensorboard_log=str(out / "tb"), verbose=0, **hyper)
+        if args.action_mode == "motors" and cfg["init"]["motors_at_hover"]:
+            p = swarm_scenario(args.scenario, cfg["env"]).vehicle
+            center_initial_action(model, args.algo, 2.0 * p.hover_thrust / p.max_thrust - 1.0)
     resolved = {
         "args": {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()},
         "hyperparameters": cfg[args.algo],
         "normalize": cfg["normalize"],
-        "scenario": repr(swarm_scenario(args.scenario)),
+        "init": cfg["init"],
+        "features": cfg["features"],
+        "env": cfg["env"],
+        "residual_scale": swarm_scenario(args.scenario, cfg["env"]).residual_scale,
+        "scenario": repr(swarm_scenario(args.scenario, cfg["env"])),
         "slots": slots,
         "versions": {"python": platform.python_version(), "stable_baselines3": stable_baselines3.__version__,
                      "torch": torch.__version__, "numpy": np.__version__},  # fmt: skip
@@ -172,9 +252,8 @@ def main(argv: list[str] | None = None) -> Path:
         *([WallClockLimit(60.0 * args.max_minutes)] if args.max_minutes else []),
         CheckpointCallback(save_freq=max(1, args.checkpoint_freq // slots), save_path=str(out / "checkpoints"),
                            save_vecnormalize=True),
-        EvalCallback(ev, n_eval_episodes=args.eval_episodes, eval_freq=max(1, args.eval_freq // slots),
-                     log_path=str(out / "eval"), best_model_save_path=str(out / "eval"), deterministic=True,
-                     verbose=0),
+        TaskEval(args, eval_freq=max(1, args.eval_freq // slots), out=out / "eval",
+                 features=bool(cfg["features"]["version"]), overrides=cfg["env"]),
     ])  # fmt: skip
     t0 = time.perf_counter()
     model.learn(total_timesteps=args.timesteps, callback=callbacks, progress_bar=not args.no_progress,
@@ -185,8 +264,91 @@ def main(argv: list[str] | None = None) -> Path:
     print(f"trained {args.algo} on {args.scenario} for {model.num_timesteps} steps ({slots} slots) in {wall:.0f} s; "
           f"wrote {out / 'model.zip'}, {out / 'vecnormalize.pkl'}, {out / 'config.json'}")  # fmt: skip
     train.close()
-    ev.close()
     return out
+
+
+def _task_eval():
+    import numpy as np
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    from agents.features import features
+
+    from .batched_eval import run_batch
+
+    class _ModelPolicy:
+        """The model in training as a batched policy: observations normalised with the current statistics."""
+
+        def __init__(self, model, features: bool) -> None:
+            self.model, self.features = model, features
+
+        def reset(self, seed=None, slots=None) -> None:
+            pass
+
+        def act_array(self, obs, truth=None):
+            if self.features:
+                obs = features(obs)
+            x = self.model.get_vec_normalize_env().normalize_obs(obs)
+            return np.clip(self.model.predict(x, deterministic=True)[0], -1.0, 1.0)
+
+    class TaskEval(BaseCallback):
+        """Every ``eval_freq`` calls: ``--eval-episodes`` held-out episodes (seeds ``seed + 10000 + k``, the same
+        each time) flown by the deterministic policy on the batched core (``baselines.batched_eval``).
+        Writes ``progress.csv`` (timesteps, wall time, mean follower return, crash rate, formation and height
+        RMSE), ``evaluations.npz`` (SB3's layout: timesteps, results, ep_lengths) and ``best_model.zip`` with its
+        ``best_vecnormalize.pkl`` (the highest mean return)."""
+
+        def __init__(self, args, eval_freq: int, out: Path, features: bool, overrides: dict) -> None:
+            super().__init__()
+            self.args, self.eval_freq, self.out, self.features = args, eval_freq, out, features
+            self.overrides = overrides
+            self.rows, self.results, self.lengths, self.best = [], [], [], -np.inf
+
+        def _on_training_start(self) -> None:
+            self.out.mkdir(parents=True, exist_ok=True)
+            self.t0 = time.perf_counter()
+
+        def _on_step(self) -> bool:
+            if self.n_calls % self.eval_freq == 0:
+                self.evaluate()
+            return True
+
+        def evaluate(self) -> None:
+            a = self.args
+            extra = dict(self.overrides)
+            if a.action_mode == "residual":
+                import agents
+
+                extra.update(action_mode="residual", base_policy=lambda v: agents.make(a.base, v))
+            res = run_batch(lambda v: _ModelPolicy(self.model, self.features), a.scenario, a.eval_episodes,
+                            seed=a.seed + EVAL_SEED_OFFSET, **extra)  # fmt: skip
+            s = res.summary()
+            steps = self.model.num_timesteps
+            lengths = np.where(np.isfinite(res.crash_s), res.crash_s, np.nan)
+            row = {"timesteps": steps, "wall_s": round(time.perf_counter() - self.t0, 1),
+                   "return": s["return"][0], "crash_rate": s["crash_rate"][0],
+                   "formation_rmse_m": s["formation_rmse_m"][0], "height_rmse_m": s["height_rmse_m"][0],
+                   "mean_crash_s": float(np.nanmean(lengths)) if np.isfinite(lengths).any() else None}  # fmt: skip
+            self.rows.append(row)
+            with open(self.out / "progress.csv", "w") as f:
+                f.write(",".join(row) + "\n")
+                for r in self.rows:
+                    f.write(",".join("" if v is None else str(v) if isinstance(v, int) else f"{v:.6g}"
+                                     for v in r.values()) + "\n")  # fmt: skip
+            hz = self.model.get_env().get_attr("config")[0].control_hz
+            self.results.append(res.returns.mean(axis=1))
+            self.lengths.append(np.minimum(np.nan_to_num(res.crash_s, posinf=np.inf).max(axis=1) * hz,
+                                           self.model.get_env().get_attr("config")[0].episode_steps))  # fmt: skip
+            np.savez(self.out / "evaluations.npz", timesteps=np.array([r["timesteps"] for r in self.rows]),
+                     results=np.array(self.results), ep_lengths=np.array(self.lengths))  # fmt: skip
+            for k, v in row.items():
+                if v is not None and k != "timesteps":
+                    self.logger.record(f"eval/{k}", v)
+            if row["return"] > self.best:
+                self.best = row["return"]
+                self.model.save(self.out / "best_model.zip")
+                self.model.get_vec_normalize_env().save(str(self.out / "best_vecnormalize.pkl"))
+
+    return TaskEval
 
 
 def _wall_clock_limit():
@@ -208,10 +370,10 @@ def _wall_clock_limit():
     return WallClockLimit
 
 
-def swarm_scenario(name: str):
+def swarm_scenario(name: str, overrides: dict | None = None):
     import swarm_env
 
-    return swarm_env.make_scenario(name)
+    return swarm_env.make_scenario(name, **(overrides or {}))
 
 
 if __name__ == "__main__":

@@ -1,0 +1,181 @@
+"""Batched, paired evaluation: K episodes of one scenario flown together on the batched core.
+
+``run_batch(policy, venv, seed)`` flies the first episode of every env of an SB3 vec env
+(``swarm_env.vec_env(scenario, num_envs=K)``; env ``k`` is seeded ``seed + k``) with a policy acting on the
+(K x N) slot arrays (``policy.act_array``: every ``agents`` policy, learned ones included) and returns one
+record per follower and episode. For a given seed every policy sees the identical episode: fault schedule,
+parameter draw, start jitter, wind, turbulence, sensor noise and packet losses are drawn from the env's own
+generators, independently of the actions (``swarm_env.rng``).
+
+Per follower (arrays (K, N)):
+
+* ``crashed`` (bool), ``status`` (the crash kind code, ``swarm_env.dynamics.STATUS_NAMES``), ``crash_s``
+  (inf if it flew to the end);
+* ``faulty`` (a fault starts during the episode), ``onset_s`` (its first onset, inf if healthy);
+* ``formation_rmse_m`` / ``height_rmse_m``: RMSE of ``||(e_f, e_l)||`` / ``|e_h|`` (true state) over
+  ``t >= settle_s`` while flying (NaN if it crashed before ``settle_s``);
+* ``post_fault_formation_rmse_m`` / ``post_fault_height_rmse_m``: the same from the onset to the end of the
+  episode, faulty followers only (NaN for healthy ones, and for a follower that crashed at the onset);
+* ``return``: the follower's summed reward.
+
+:func:`mean_ci` gives a mean with its 95 % t-interval over episodes; :func:`paired_difference` the interval
+of a per-episode difference between two policies on the same seeds (the pairing removes the episode-to-episode
+variance both share).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.stats
+
+SETTLE_S = 5.0
+"""Start of the swarm-level RMSE window [s]: after the form-up from the jittered start."""
+
+
+@dataclass
+class BatchResult:
+    """Per-follower records of K episodes (arrays (K, N)) and the run's wall time."""
+
+    crashed: np.ndarray
+    status: np.ndarray
+    crash_s: np.ndarray
+    faulty: np.ndarray
+    onset_s: np.ndarray
+    formation_rmse_m: np.ndarray
+    height_rmse_m: np.ndarray
+    post_fault_formation_rmse_m: np.ndarray
+    post_fault_height_rmse_m: np.ndarray
+    returns: np.ndarray
+    wall_s: float
+    agent_steps: int
+
+    @property
+    def episodes(self) -> int:
+        return self.crashed.shape[0]
+
+    def summary(self) -> dict[str, tuple[float, float, float]]:
+        """Mean and 95 % interval over episodes of the per-episode values: crash rate (fraction of followers),
+        swarm formation/height RMSE (mean over followers that flew past the settling time), post-fault
+        RMSEs (mean over the episode's faulty followers; episodes without a faulty follower are left out),
+        and the mean follower return."""
+        return {k: mean_ci(v) for k, v in self.per_episode().items()}
+
+    def per_episode(self) -> dict[str, np.ndarray]:
+        """One value per episode (K,) for each summary metric (NaN where the episode has none)."""
+        with np.errstate(invalid="ignore"), _quiet():
+            pf = np.where(self.faulty, 1.0, np.nan)
+            return {
+                "crash_rate": self.crashed.mean(axis=1),
+                "faulty_crash_rate": np.nanmean(np.where(self.faulty, self.crashed, np.nan), axis=1),
+                "formation_rmse_m": np.nanmean(self.formation_rmse_m, axis=1),
+                "height_rmse_m": np.nanmean(self.height_rmse_m, axis=1),
+                "post_fault_formation_rmse_m": np.nanmean(self.post_fault_formation_rmse_m * pf, axis=1),
+                "post_fault_height_rmse_m": np.nanmean(self.post_fault_height_rmse_m * pf, axis=1),
+                "return": self.returns.mean(axis=1),
+            }
+
+
+class _quiet:
+    """Silence numpy's "Mean of empty slice" (an episode without faulty followers gives NaN, by design)."""
+
+    def __enter__(self):
+        import warnings
+
+        self._w = warnings.catch_warnings()
+        self._w.__enter__()
+        warnings.simplefilter("ignore", RuntimeWarning)
+
+    def __exit__(self, *exc):
+        self._w.__exit__(*exc)
+
+
+def mean_ci(values, level: float = 0.95) -> tuple[float, float, float]:
+    """``(mean, low, high)``: the mean of the finite ``values`` and its Student-t interval (NaN if none; the
+    interval collapses to the mean for a single value or zero spread)."""
+    v = np.asarray(values, dtype=float)
+    v = v[np.isfinite(v)]
+    if v.size == 0:
+        return (math.nan, math.nan, math.nan)
+    m = float(v.mean())
+    if v.size < 2:
+        return (m, m, m)
+    half = float(scipy.stats.t.ppf(0.5 + level / 2, v.size - 1) * v.std(ddof=1) / math.sqrt(v.size))
+    return (m, m - half, m + half)
+
+
+def paired_difference(a, b, level: float = 0.95) -> tuple[float, float, float]:
+    """Mean and t-interval of ``a - b`` over the episodes where both are finite (same seeds: paired)."""
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    ok = np.isfinite(a) & np.isfinite(b)
+    return mean_ci(a[ok] - b[ok], level)
+
+
+def run_batch(policy, scenario, episodes: int, seed: int = 0, settle_s: float = SETTLE_S, **overrides) -> BatchResult:
+    """Fly ``episodes`` episodes of ``scenario`` (one per env of ``swarm_env.vec_env(scenario, num_envs=episodes,
+    **overrides)``, env ``k`` seeded ``seed + k``) with ``policy``: a policy name (``agents.make``), or a factory
+    ``policy(venv)`` returning an object with ``act_array(obs, truth=None)`` and ``reset(seed=...)`` (a privileged
+    one gets the true faults). See the module docstring for the records."""
+    import time
+
+    import agents
+    import swarm_env
+
+    venv = swarm_env.vec_env(scenario, num_envs=episodes, **overrides)
+    venv.autoreset = False  # each env flies exactly one episode; its records stay readable after it ends
+    policy = agents.make(policy, venv) if isinstance(policy, str) else policy(venv)
+    sim, task = venv.sim, venv.task
+    E, N = sim.num_envs, venv.num_followers
+    dt = 1.0 / venv.config.control_hz
+    T = venv.config.episode_steps
+    venv.seed(seed)
+    obs = venv.reset()
+    policy.reset(seed=seed)
+    onset = sim.fault_state()["onset_s"].min(axis=2)
+    faulty = onset < T * dt
+    crashed = np.zeros((E, N), dtype=bool)
+    status = np.zeros((E, N), dtype=np.int64)
+    crash_s = np.full((E, N), np.inf)
+    sums = np.zeros((6, E, N))  # formation^2, height^2, samples; the same after the onset
+    returns = np.zeros((E, N))
+    agent_steps = 0
+    privileged = getattr(policy, "privileged", False)
+    t0 = time.perf_counter()
+    for k in range(1, T + 1):
+        truth = None
+        if privileged:
+            f = sim.fault_state()
+            truth = {name: f[name].reshape(-1, 4) for name in ("effectiveness", "bias")}
+        flying = venv.in_episode.reshape(E, N)
+        agent_steps += int(flying.sum())
+        obs, rew, _, _ = venv.step(policy.act_array(obs, truth=truth))
+        now = k * dt
+        returns += rew.reshape(E, N)  # 0 for frozen slots
+        crash_now = flying & task.terminated
+        status[crash_now] = sim.status[crash_now]
+        crash_s[crash_now] = now
+        crashed |= crash_now
+        up = flying & ~crash_now
+        ferr = sim.formation_errors
+        e2_form = ferr[..., 0] ** 2 + ferr[..., 1] ** 2
+        e2_h = ferr[..., 2] ** 2
+        for base, w in ((0, up & (now >= settle_s)), (3, up & faulty & (now >= onset))):
+            sums[base] += np.where(w, e2_form, 0.0)
+            sums[base + 1] += np.where(w, e2_h, 0.0)
+            sums[base + 2] += w
+        if not venv.in_episode.any():
+            break
+    wall = time.perf_counter() - t0
+
+    def rms(i):  # sums[i] over its window's sample count sums[3 (i // 3) + 2]
+        n = sums[3 * (i // 3) + 2]
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return np.where(n > 0, np.sqrt(sums[i] / n), np.nan)
+
+    return BatchResult(
+        crashed=crashed, status=status, crash_s=crash_s, faulty=faulty, onset_s=onset,
+        formation_rmse_m=rms(0), height_rmse_m=rms(1), post_fault_formation_rmse_m=rms(3),
+        post_fault_height_rmse_m=rms(4), returns=returns, wall_s=wall, agent_steps=agent_steps,
+    )  # fmt: skip

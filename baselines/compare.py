@@ -1,0 +1,132 @@
+"""Held-out, paired comparison of policies on the batched core (``baselines.batched_eval``).
+
+    python -m baselines.compare --policies smo_ftc nominal ppo ppo_residual --scenarios random_faults \\
+        severe_faults --episodes 100 --seed 20000 [--reference smo_ftc] [--out results/compare.json]
+
+Every policy flies the same ``--episodes`` episodes of each scenario (env ``k`` seeded ``seed + k``: identical
+fault schedules, parameter draws, wind, turbulence, noise and packet losses), all episodes of one policy as one
+batch. Prints one table per scenario: mean and 95 % t-interval over episodes of the crash rate (fraction of
+followers), the faulty followers' crash rate, formation and height RMSE after the fault onset (faulty
+followers only, to the end of the episode; ``baselines.batched_eval``), the swarm formation RMSE (t >= 5 s)
+and the mean follower return; then the paired difference of each policy to ``--reference`` on the same
+episodes (negative: fewer crashes / smaller error than the reference), with its interval. ``policy=PATH``
+loads a training run (``agents.load``) under the name ``policy``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import time
+from pathlib import Path
+
+from ._cli import output_file, positive_int
+
+METRICS = (
+    ("crash_rate", "crash rate", 1.0, "{:.3f}"),
+    ("faulty_crash_rate", "faulty crash rate", 1.0, "{:.3f}"),
+    ("post_fault_formation_rmse_m", "post-fault formation RMSE [cm]", 100.0, "{:.1f}"),
+    ("post_fault_height_rmse_m", "post-fault height RMSE [cm]", 100.0, "{:.2f}"),
+    ("formation_rmse_m", "formation RMSE [cm]", 100.0, "{:.1f}"),
+    ("return", "return", 1.0, "{:.0f}"),
+)
+
+
+def _policy_factory(spec: str):
+    """(name, factory(venv)) for ``name`` or ``name=PATH``."""
+    import agents
+
+    if "=" in spec:
+        name, path = spec.split("=", 1)
+        return name, (lambda v, path=path: agents.load(path, v))
+    return spec, (lambda v, spec=spec: agents.make(spec, v))
+
+
+def _fmt(ci, scale, fmt) -> str:
+    m, lo, hi = ci
+    if math.isnan(m):
+        return "-"
+    return f"{fmt.format(m * scale)} [{fmt.format(lo * scale)}, {fmt.format(hi * scale)}]"
+
+
+def compare(policies: list[str], scenarios: list[str], episodes: int, seed: int, reference: str | None) -> dict:
+    from .batched_eval import paired_difference, run_batch
+
+    out: dict = {"episodes": episodes, "seed": seed, "reference": reference, "scenarios": {}}
+    for scenario in scenarios:
+        per: dict = {}
+        for spec in policies:
+            name, factory = _policy_factory(spec)
+            t0 = time.perf_counter()
+            res = run_batch(factory, scenario, episodes, seed=seed)
+            per[name] = {"per_episode": {k: v.tolist() for k, v in res.per_episode().items()},
+                         "summary": res.summary(), "wall_s": time.perf_counter() - t0,
+                         "us_per_agent_step": 1e6 * res.wall_s / max(res.agent_steps, 1)}  # fmt: skip
+        if reference in per:
+            ref = per[reference]["per_episode"]
+            for name, r in per.items():
+                r["vs_reference"] = {k: paired_difference(r["per_episode"][k], ref[k]) for k, *_ in METRICS}
+        out["scenarios"][scenario] = per
+    return out
+
+
+def table(result: dict) -> str:
+    lines = []
+    ref = result["reference"]
+    for scenario, per in result["scenarios"].items():
+        lines.append(f"\n### {scenario}: {result['episodes']} episodes, seeds {result['seed']}.."
+                     f"{result['seed'] + result['episodes'] - 1} (mean [95 % t-interval] over episodes)\n")  # fmt: skip
+        head = ["policy", *(label for _, label, *_ in METRICS), "wall [s]"]
+        lines.append("| " + " | ".join(head) + " |")
+        lines.append("|" + "---|" * len(head))
+        for name, r in per.items():
+            cells = [_fmt(r["summary"][k], s, f) for k, _, s, f in METRICS]
+            lines.append(f"| {name} | " + " | ".join(cells) + f" | {r['wall_s']:.1f} |")
+        if ref in per:
+            lines.append(f"\npaired difference to {ref} (same episodes; negative = fewer crashes / smaller error):\n")
+            lines.append("| " + " | ".join(head[:-1]) + " |")
+            lines.append("|" + "---|" * (len(head) - 1))
+            for name, r in per.items():
+                if name != ref:
+                    cells = [_fmt(r["vs_reference"][k], s, f) for k, _, s, f in METRICS]
+                    lines.append(f"| {name} - {ref} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> dict:
+    import swarm_env
+
+    ap = argparse.ArgumentParser(prog="python -m baselines.compare", description=__doc__.splitlines()[0])
+    ap.add_argument("--policies", nargs="+", required=True, help="names (agents.POLICIES) or name=RUN_PATH")
+    ap.add_argument("--scenarios", nargs="+", default=["random_faults", "severe_faults"])
+    ap.add_argument("--episodes", type=positive_int, default=100)
+    ap.add_argument("--seed", type=int, default=20000)
+    ap.add_argument("--reference", default="smo_ftc", help="policy the paired differences are taken to")
+    ap.add_argument("--out", type=output_file, default=None, help="JSON file with every per-episode value")
+    args = ap.parse_args(argv)
+    import agents
+
+    for spec in args.policies:
+        name = spec.split("=", 1)[0]
+        if "=" in spec and not Path(spec.split("=", 1)[1]).exists():
+            ap.error(f"{spec}: no run at {spec.split('=', 1)[1]}")
+        if "=" not in spec and name not in agents.POLICIES:
+            ap.error(f"unknown policy {name!r}; valid: {', '.join(agents.POLICIES)} or name=RUN_PATH")
+    for s in args.scenarios:
+        if s not in swarm_env.scenarios():
+            ap.error(f"unknown scenario {s!r}; valid: {', '.join(swarm_env.scenarios())}")
+    if args.seed < 0:
+        ap.error("--seed must be >= 0")
+    result = compare(args.policies, args.scenarios, args.episodes, args.seed, args.reference)
+    print(table(result))
+    if args.out is not None:
+        tmp = args.out.with_name(args.out.name + ".tmp")
+        tmp.write_text(json.dumps(result, indent=1, default=float))
+        tmp.replace(args.out)
+        print(f"\nwrote {args.out}")
+    return result
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,122 @@
+"""baselines.batched_eval: paired batched evaluation, its metrics against hand-computed cases and against an
+independent computation from the ParallelEnv's infos; agents.features."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+import agents
+import swarm_env
+from agents.features import FEATURE_DIM, feature_dim, features
+from baselines.batched_eval import mean_ci, paired_difference, run_batch
+
+
+def test_mean_ci_and_paired_difference_by_hand():
+    m, lo, hi = mean_ci([1.0, 2.0, 3.0])
+    half = 4.30265273 * 1.0 / math.sqrt(3)  # t_{0.975, 2} * s / sqrt(n), s = 1
+    assert m == 2.0 and lo == pytest.approx(2.0 - half, rel=1e-8) and hi == pytest.approx(2.0 + half, rel=1e-8)
+    assert mean_ci([5.0]) == (5.0, 5.0, 5.0)
+    assert all(math.isnan(v) for v in mean_ci([np.nan]))
+    # pairing: a constant offset has a zero-width interval even though each side varies a lot
+    a = np.array([1.0, 10.0, 100.0, np.nan])
+    assert paired_difference(a + 0.5, a) == (0.5, 0.5, 0.5)
+
+
+def _reference_rmse(policy: str, scenario: str, seed: int, settle_s: float, **kw):
+    """RMSE of ||(e_f, e_l)|| per follower for t >= settle_s from the ParallelEnv's infos (independent path)."""
+    env = swarm_env.parallel_env(scenario, **kw)
+    pol = agents.make(policy, env)
+    obs, infos = env.reset(seed=seed)
+    pol.reset(seed=seed)
+    sq = {a: [] for a in env.possible_agents}
+    while env.agents:
+        obs, _, term, _, infos = env.step(pol.act({a: obs[a] for a in env.agents}, infos))
+        for a, info in infos.items():
+            if not term[a] and info["time_s"] >= settle_s:
+                sq[a].append(info["formation_error"][0] ** 2 + info["formation_error"][1] ** 2)
+    return [math.sqrt(np.mean(sq[a])) if sq[a] else math.nan for a in env.possible_agents]
+
+
+def test_run_batch_matches_the_parallel_env_episode_by_episode():
+    kw = dict(episode_seconds=12.0)
+    res = run_batch("smo_ftc", "random_faults", episodes=3, seed=20, **kw)
+    assert res.formation_rmse_m.shape == (3, 2) and res.agent_steps > 0
+    for e in range(3):
+        ref = _reference_rmse("smo_ftc", "random_faults", 20 + e, 5.0, **kw)
+        np.testing.assert_allclose(res.formation_rmse_m[e], ref, rtol=1e-9)
+
+
+def test_run_batch_crashes_faults_and_post_fault_windows():
+    class MotorsOff:
+        def reset(self, seed=None, slots=None):
+            pass
+
+        def act_array(self, obs, truth=None):
+            return np.full((obs.shape[0], 4), -1.0, np.float32)
+
+    off = run_batch(lambda v: MotorsOff(), "nominal", episodes=2, seed=0)
+    assert off.crashed.all() and (off.crash_s < 1.0).all()
+    assert (off.status == swarm_env.dynamics.STATUS_NAMES.index("ground_impact")).all()
+    assert np.isnan(off.formation_rmse_m).all()  # crashed before the settling time: no samples
+    assert off.summary()["crash_rate"][0] == 1.0
+    # the paper's fault: the rear motor of uav_0 at 90 % from 35 s; post-fault windows only for that follower
+    res = run_batch("oracle_ftc", "paper_single_fault", episodes=2, seed=0, episode_seconds=40.0)
+    assert not res.crashed.any()
+    assert res.faulty[:, 0].all() and not res.faulty[:, 1].any()
+    np.testing.assert_allclose(res.onset_s[:, 0], 35.0)
+    assert np.isfinite(res.post_fault_formation_rmse_m[:, 0]).all()
+    assert np.isnan(res.post_fault_formation_rmse_m[:, 1]).all()
+    per = res.per_episode()
+    np.testing.assert_array_equal(per["post_fault_formation_rmse_m"], res.post_fault_formation_rmse_m[:, 0])
+
+
+def test_paired_episodes_are_identical_across_policies():
+    """Same seed -> the same faults and disturbances whatever the policy does (drawn from the env's streams)."""
+    a = run_batch("nominal", "random_faults", episodes=4, seed=7, episode_seconds=3.0)
+    b = run_batch("pid", "random_faults", episodes=4, seed=7, episode_seconds=3.0)
+    np.testing.assert_array_equal(a.onset_s, b.onset_s)
+    np.testing.assert_array_equal(a.faulty, b.faulty)
+
+
+def test_features_are_continuous_across_the_heading_wrap_and_frame_aligned():
+    obs = np.zeros((2, 30))
+    obs[:, 8] = [math.pi - 1e-4, -math.pi + 1e-4]  # the same heading, just either side of the wrap
+    obs[:, 20] = math.pi  # leader heading
+    obs[:, 3:5] = [-1.0, 1e-4]  # flying along -x, i.e. forward for a vehicle heading pi
+    f = features(obs)
+    assert f.shape == (2, FEATURE_DIM) and f.dtype == np.float32
+    assert np.abs(f[0] - f[1]).max() < 1e-3  # the raw observations differ by 2 pi in entry 8
+    assert f[0, 13] == pytest.approx(1.0, abs=1e-6) and abs(f[0, 14]) < 1e-3  # v_fwd = speed, v_lat = 0
+    assert abs(f[0, 10]) < 2e-4  # heading error wrapped
+    assert feature_dim(38) == FEATURE_DIM + 8
+    oracle = np.zeros((1, 38))
+    oracle[0, 30:] = np.arange(8)
+    np.testing.assert_array_equal(features(oracle)[0, FEATURE_DIM:], np.arange(8))
+
+
+def test_compare_cli_table_paired_differences_and_argument_errors(tmp_path, capsys):
+    import json
+    import subprocess
+    import sys
+
+    from baselines.compare import main
+
+    out = tmp_path / "c.json"
+    result = main(["--policies", "smo_ftc", "nominal", "--scenarios", "severe_faults", "--episodes", "3",
+                   "--seed", "5", "--out", str(out)])  # fmt: skip
+    text = capsys.readouterr().out
+    assert "### severe_faults: 3 episodes, seeds 5..7" in text and "| nominal - smo_ftc |" in text
+    saved = json.loads(out.read_text())
+    per = saved["scenarios"]["severe_faults"]
+    assert len(per["smo_ftc"]["per_episode"]["crash_rate"]) == 3
+    assert result["scenarios"]["severe_faults"]["smo_ftc"]["vs_reference"]["crash_rate"] == (0.0, 0.0, 0.0)
+    for args, message in ((["--policies", "smc"], "unknown policy 'smc'"),
+                          (["--policies", "smo_ftc", "--scenarios", "mars"], "unknown scenario 'mars'"),
+                          (["--policies", "ppo=/nonexistent/run"], "no run at /nonexistent/run"),
+                          (["--policies", "smo_ftc", "--out", str(tmp_path)], "is a folder")):  # fmt: skip
+        res = subprocess.run([sys.executable, "-m", "baselines.compare", *args], capture_output=True, text=True,
+                             timeout=120)  # fmt: skip
+        assert res.returncode == 2 and message in res.stderr, (args, res.stderr[-300:])
