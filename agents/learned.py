@@ -208,6 +208,12 @@ class ResidualLearnedPolicy(Policy):
         return self.base.diagnostics() if self.base is not None else {}
 
 
-def load(path, env, deterministic: bool = True) -> LearnedPolicy:
-    """A :class:`LearnedPolicy` from a ``baselines/train.py`` run folder or model ``.zip`` for ``env``."""
+def load(path, env, deterministic: bool = True) -> Policy:
+    """A policy from a ``baselines/train.py`` run folder or model ``.zip`` for ``env`` (any face): a
+    :class:`LearnedPolicy`, or, for a residual run on a motors-mode env, the run composed with its base policy
+    (:class:`ResidualLearnedPolicy`), so every run can be flown and compared on the same env."""
+    _, _, cfg = _find(Path(path))
+    mode = getattr(getattr(env, "unwrapped", env), "config", None)
+    if cfg.get("args", {}).get("action_mode") == "residual" and getattr(mode, "action_mode", None) == "motors":
+        return ResidualLearnedPolicy(env, path=path, deterministic=deterministic)
     return LearnedPolicy(env, path, deterministic=deterministic)

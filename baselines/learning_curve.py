@@ -1,9 +1,11 @@
 """Learning curves of training runs from their held-out evaluations (``DIR/eval/progress.csv``).
 
-    python -m baselines.learning_curve runs/ppo_nominal [more runs ...] --out docs/figures/learning_nominal.png
+    python -m baselines.learning_curve runs/ppo_nominal [more runs ...] [--reference smo_ftc] [--target-rmse 0.1] \
+        --out docs/figures/learning_nominal.png
 
 One row of panels per figure: mean follower return, crash rate and formation RMSE of the held-out episodes
-against wall time (minutes) of training, one line per run (labelled ``--labels`` or by folder name).
+against wall time (minutes) of training, one line per run (labelled ``--labels`` or by folder name);
+``--reference POLICY`` draws that policy's formation RMSE on the first run's scenario and held-out seeds.
 """
 
 from __future__ import annotations
@@ -25,7 +27,7 @@ def read_progress(run: Path) -> dict[str, list[float]]:
     return {k: [float(r[k]) if r[k] else float("nan") for r in rows] for k in rows[0]} if rows else {}
 
 
-def plot(runs: list[Path], labels: list[str], out: Path, target_rmse: float | None = 0.10,
+def plot(runs: list[Path], labels: list[str], out: Path, target_rmse: float | None = None,
          reference: tuple[str, float] | None = None) -> Path:  # fmt: skip
     from matplotlib.figure import Figure
 
@@ -65,6 +67,7 @@ def main(argv: list[str] | None = None) -> Path:
     ap.add_argument("runs", nargs="+", type=Path, help="run folders of baselines.train")
     ap.add_argument("--labels", nargs="+", default=None)
     ap.add_argument("--out", type=output_file, default=Path("docs/figures/learning_curve.png"))
+    ap.add_argument("--target-rmse", type=float, default=None, help="draw a formation-RMSE target [m]")
     ap.add_argument("--reference", default=None, metavar="POLICY",
                     help="draw this policy's formation RMSE on the runs' scenario and held-out seeds")
     args = ap.parse_args(argv)
@@ -85,7 +88,7 @@ def main(argv: list[str] | None = None) -> Path:
         res = run_batch(args.reference, a["scenario"], a.get("eval_episodes", 20), seed=a["seed"] + 10000,
                         **cfg.get("env", {}))  # fmt: skip
         reference = (args.reference, res.summary()["formation_rmse_m"][0])
-    out = plot(args.runs, labels, args.out, reference=reference)
+    out = plot(args.runs, labels, args.out, target_rmse=args.target_rmse, reference=reference)
     print(f"wrote {out}")
     return out
 

@@ -154,3 +154,15 @@ def test_gymnasium_vector_env_residual_mode():
         total += rew
         assert not term.any()
     assert (total > 50).all()  # the reference policy holds the slot: near the maximum reward of 1 per step
+
+
+@pytest.mark.parametrize("name", agents.CLASSICAL)
+def test_slot_state_lists_every_per_slot_array(name):
+    """reset(slots=) restores exactly the arrays named in slot_state: every array with one row per slot (7 slots,
+    a size no constant matrix of the policies has) must be listed, or a partial reset would miss it."""
+    vec = swarm_env.vec_env("nominal", num_envs=7, num_followers=1)
+    pol = agents.make(name, vec)
+    for holder in (pol, *pol._components()):
+        per_slot = {k for k, v in vars(holder).items() if isinstance(v, np.ndarray) and v.ndim and v.shape[0] == 7}
+        per_slot -= {"_all_slots"}
+        assert per_slot == set(holder.slot_state), (type(holder).__name__, per_slot ^ set(holder.slot_state))

@@ -159,7 +159,8 @@ def test_residual_run_loads_as_one_policy_on_a_motors_env(runs):
     res_env = agents.residual_env("paper_single_fault")
     correction = agents.load(run, res_env)
     with pytest.raises(swarm_env.ConfigError, match="trained with action_mode='residual'"):
-        agents.load(run, motors)
+        agents.LearnedPolicy(motors, run)
+    assert isinstance(agents.load(run, motors), agents.ResidualLearnedPolicy)  # composed with its base
     o1, _ = motors.reset(seed=2)
     o2, _ = res_env.reset(seed=2)
     composed.reset(seed=2)
