@@ -53,7 +53,7 @@ def plot(runs: list[Path], labels: list[str], out: Path, target_rmse: float | No
     for ax in axes:
         ax.set_xlabel("training wall time [min]")
         ax.grid(alpha=0.3)
-    axes[2].legend(fontsize=8)
+    axes[2].legend(fontsize=7, loc="upper right")
     fig.suptitle("held-out evaluation episodes during training (baselines.train, 2-core CPU)")
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_name(out.name + ".tmp.png")
