@@ -29,6 +29,7 @@ from .base import Policy, applied_thrust, split_observation
 from .ismc import IntegralSMC, ISMCGains, ismc_step_one
 from .outer_loop import FormationGains, FormationLoop, formation_step_one
 from .quad_observer import ObserverGains, QuadFullOrderSMO, QuadReducedOrderSMO
+from .safety import SeparationGains, separation_filter
 
 # observation columns used by the cascade kernel (swarm_env.OBS_LAYOUT), passed as an argument
 _COLS = np.array(
@@ -81,8 +82,27 @@ def compensate(F_eff, lam_hat, bias_hat, active, fmax: float):
 
 
 @nb.njit(cache=True)
-def _cascade_kernel(idx, obs, cols, lam, bias, active, d, dt, fg, f_int, f_psi, f_init, ig, ilim, i_int, i_started,
-                    saturated, m, g, J, kw, Minv, fmax, cmd_out, S_out, Fdes_out, vw_out, yref_out):  # fmt: skip
+def _outer_kernel(idx, obs, cols, d, dt, fg, f_int, f_psi, f_init, acc_out, psi_ref_out, vw_out):
+    """Outer loop (Eq. 22-24) of the rows: ``(V*, w*)``, the heading reference and the horizontal acceleration
+    command of each (the separation filter may change the latter before the inner loop)."""
+    p0, v0, a0, r0, e0, lp0, lh0, ls0, lw0, s0 = cols
+    for j in range(idx.size):
+        o = obs[j]
+        ax, ay, psi_ref, vs, ws = formation_step_one(
+            idx[j], o[e0], o[e0 + 1], o[s0], o[s0 + 1], o[a0 + 2], o[lh0], o[ls0], o[lw0], o[v0], o[v0 + 1], f_int,
+            f_psi, f_init, d, dt, fg,
+        )  # fmt: skip
+        acc_out[j, 0] = ax
+        acc_out[j, 1] = ay
+        psi_ref_out[j] = psi_ref
+        vw_out[j, 0] = vs
+        vw_out[j, 1] = ws
+
+
+@nb.njit(cache=True)
+def _inner_kernel(idx, obs, cols, acc, psi_refs, vw, lam, bias, active, dt, fg, ig, ilim, i_int, i_started,
+                  saturated, m, g, J, kw, Minv, fmax, cmd_out, S_out, Fdes_out, yref_out):  # fmt: skip
+    """Tilt references from the accelerations, inner loop (Eq. 26-31), allocation and compensation (Eq. 55-56)."""
     p0, v0, a0, r0, e0, lp0, lh0, ls0, lw0, s0 = cols
     y_ref = np.empty(4)
     dy_ref = np.zeros(4)
@@ -92,43 +112,45 @@ def _cascade_kernel(idx, obs, cols, lam, bias, active, d, dt, fg, f_int, f_psi, 
     for j in range(idx.size):
         k = idx[j]
         o = obs[j]
-        psi = o[a0 + 2]
-        # outer loop (Eq. 22-24): (V*, w*) -> heading and velocity references -> tilt references
-        ax, ay, psi_ref, vs, ws = formation_step_one(
-            k, o[e0], o[e0 + 1], o[s0], o[s0 + 1], psi, o[lh0], o[ls0], o[lw0], o[v0], o[v0 + 1], f_int, f_psi,
-            f_init, d, dt, fg,
-        )  # fmt: skip
-        _, phi_ref, theta_ref = tilt_thrust_one(ax, ay, 0.0, psi, m, g, fg[9])
+        _, phi_ref, theta_ref = tilt_thrust_one(acc[j, 0], acc[j, 1], 0.0, o[a0 + 2], m, g, fg[9])
         y_ref[0] = -o[lp0 + 2]  # the leader's height
         y_ref[1] = phi_ref
         y_ref[2] = theta_ref
-        y_ref[3] = psi_ref
-        dy_ref[3] = ws
-        # inner loop (Eq. 26-31) -> wrench -> motors; then compensation (Eq. 55-56)
+        y_ref[3] = psi_refs[j]
+        dy_ref[3] = vw[j, 1]
         ismc_step_one(k, o[p0 + 2], o[v0 + 2], o[a0 : a0 + 3], o[r0 : r0 + 3], y_ref, dy_ref, i_int, i_started,
                       saturated[k], ig, ilim, dt, m, g, J, kw, S_out[j], wrench)  # fmt: skip
         # saturation-aware allocation in produced thrust, within the limits the estimated faults leave
         fault_limits_one(lam[j], bias[j], active[j], fmax, lo, hi)
         saturated[k] = allocate_one(wrench[0], wrench[1], wrench[2], wrench[3], Minv, lo, hi, Fdes_out[j])
         compensate_one(Fdes_out[j], lam[j], bias[j], active[j], fmax, cmd_out[j])
-        vw_out[j, 0] = vs
-        vw_out[j, 1] = ws
         for c in range(4):
             yref_out[j, c] = y_ref[c]
 
 
+_P, _V = OBS_LAYOUT["position"].start, OBS_LAYOUT["velocity"].start
+_LP, _LV = OBS_LAYOUT["leader_position"].start, OBS_LAYOUT["leader_velocity"].start
+_LH, _LS, _LW = (OBS_LAYOUT[k].start for k in ("leader_heading", "leader_speed", "leader_turn_rate"))
+
+
 class FTCCascade(Policy):
-    """``agents.make("nominal", env, formation_gains=..., ismc_gains=...)``: the paper's cascade without
-    fault compensation. Subclasses add an observer (``smo_ftc``) or the true fault (``oracle_ftc``)."""
+    """``agents.make("nominal", env, formation_gains=..., ismc_gains=..., separation=SeparationGains(...))``: the
+    paper's cascade without fault compensation, with the inter-vehicle separation filter (``agents.safety``)
+    between its outer and inner loops (``SeparationGains(enabled=False)``: the cascade as published).
+    Subclasses add an observer (``smo_ftc``) or the true fault (``oracle_ftc``)."""
 
     name = "nominal"
     observer_cls = None
     slot_state = ("saturated", "lam_hat", "bias_hat", "detected")
 
     def __init__(self, env, formation_gains: FormationGains | None = None, ismc_gains: ISMCGains | None = None,
-                 observer_gains: ObserverGains | None = None, **params) -> None:  # fmt: skip
+                 observer_gains: ObserverGains | None = None, separation: SeparationGains | None = None,
+                 **params) -> None:  # fmt: skip
         self._fg, self._ig, self._og = formation_gains, ismc_gains, observer_gains
+        self.separation = separation or SeparationGains()
+        self._sep = self.separation.vector()
         super().__init__(env, **params)
+        self._followers = int(self.config.num_followers)
         p = self.params
         self._model = (p.mass, p.gravity, p.inertia_matrix(), np.array(p.drag_angular), p.mixer_inverse())
 
@@ -153,21 +175,26 @@ class FTCCascade(Policy):
     def _act(self, idx, obs, truth):
         lam, bias, active = self._fault_estimate(idx, obs, truth)
         k = len(idx)
-        cmd, S, F_des, vw, y_ref = (
-            np.empty((k, 4)),
-            np.empty((k, 4)),
-            np.empty((k, 4)),
-            np.empty((k, 2)),
-            np.empty((k, 4)),
-        )
+        cmd, S, F_des, vw, y_ref = (np.empty((k, 4)), np.empty((k, 4)), np.empty((k, 4)), np.empty((k, 2)),
+                                    np.empty((k, 4)))  # fmt: skip
+        acc, psi_refs = np.empty((k, 2)), np.empty(k)
         m, g, J, kw, Minv = self._model
-        _cascade_kernel(idx, obs, _COLS, lam, bias, active, self.d, self.dt, self.outer.vector, self.outer.integral,
-                        self.outer.psi_ref, self.outer.initialized, self.ismc.G, self.ismc.gains.integral_limit,
-                        self.ismc.integral, self.ismc.started, self.saturated, m, g, J, kw, Minv, self.fmax, cmd, S,
-                        F_des, vw, y_ref)  # fmt: skip
+        _outer_kernel(idx, obs, _COLS, self.d, self.dt, self.outer.vector, self.outer.integral, self.outer.psi_ref,
+                      self.outer.initialized, acc, psi_refs, vw)  # fmt: skip
+        separating = np.zeros(k, dtype=np.int64)
+        if self.separation.enabled:
+            speed, turn, heading = obs[:, _LS], obs[:, _LW], obs[:, _LH]
+            leader_acc = np.stack([-speed * turn * np.sin(heading), speed * turn * np.cos(heading)], axis=1)
+            leader = np.concatenate([obs[:, _LP : _LP + 2], obs[:, _LV : _LV + 2]], axis=1)
+            separation_filter(idx, self._followers, np.ascontiguousarray(obs[:, _P : _P + 2]),
+                              np.ascontiguousarray(obs[:, _V : _V + 2]), leader, leader_acc, acc, self._sep,
+                              separating)  # fmt: skip
+        _inner_kernel(idx, obs, _COLS, acc, psi_refs, vw, lam, bias, active, self.dt, self.outer.vector, self.ismc.G,
+                      self.ismc.gains.integral_limit, self.ismc.integral, self.ismc.started, self.saturated, m, g, J,
+                      kw, Minv, self.fmax, cmd, S, F_des, y_ref)  # fmt: skip
         # the last step's internals, rows in the order of the slots acted for (``slots``)
         self.last = {"slots": idx.copy(), "S": S, "F_des": F_des, "v_star": vw[:, 0], "w_star": vw[:, 1],
-                     "y_ref": y_ref}  # fmt: skip
+                     "y_ref": y_ref, "acc_ref": acc, "separating": separating}  # fmt: skip
         return cmd
 
     def _fault_estimate(self, idx, obs, truth):

@@ -1,0 +1,159 @@
+"""Inter-vehicle separation as a safety layer on the formation references: a control-barrier-function filter.
+
+The formation law (Eq. 22-24) steers each follower to its slot with no regard for the others; when the leader
+turns in place or a follower loses its slot after a fault, paths cross. The filter keeps every pair of
+vehicles of a swarm (followers, and each follower and the leader) at least ``D_s`` apart in the horizontal
+plane, with the smallest change to each follower's horizontal acceleration command.
+
+For a pair ``(i, j)`` with horizontal relative position ``dp = p_i - p_j`` and velocity ``dv = v_i - v_j``, the
+barrier ``h = |dp|^2 - D_s^2`` has relative degree two in the accelerations (double-integrator model of the
+closed velocity loop): ``h'' = 2 |dv|^2 + 2 dp . (a_i - a_j)``. Requiring the exponential CBF condition
+``h'' + 2 lam h' + lam^2 h >= 0`` (critically damped, rate ``lam``; Nguyen & Sreenath's exponential CBFs) gives
+one half-space per pair,
+
+    dp . a_i >= dp . a_j - |dv|^2 - 2 lam dp . dv - lam^2 h / 2,
+
+and a follower takes the whole right-hand side against the scripted leader (``a_j`` its centripetal
+acceleration from the message, ``~0`` on straight legs) and half of it against another follower, which takes
+the other half (Wang, Ames and Egerstedt's reciprocal safety barrier certificates, IEEE T-RO 2017). Each
+follower's command is projected onto the intersection of its half-spaces by cyclic projections (Dykstra's
+method, a few sweeps: the exact least-change solution of the small QP when they converge); the command may
+exceed the formation loop's acceleration limit by the safety margin ``max_acc``. Pairs farther apart than
+``D_s + horizon`` are skipped (the constraint is slack there for the speeds of these scenarios).
+
+Inputs are what the followers exchange in a real swarm: each one's measured position and velocity (rows of
+the policy's observation batch, grouped by env), and the leader's broadcast message.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numba as nb
+import numpy as np
+
+
+@dataclass(frozen=True)
+class SeparationGains:
+    """Parameters of the separation filter.
+
+    Attributes:
+        distance: the separation ``D_s`` kept between any two vehicles [m] (the env's collision distance is
+            0.3 m; the default leaves 0.15 m for tracking errors).
+        rate: the CBF rate ``lam`` [1/s] (how early the filter starts braking an approach).
+        max_acc: limit of the filtered horizontal acceleration [m/s^2].
+        horizon: pairs farther apart than ``distance + horizon`` are not constrained [m].
+        sweeps: cyclic-projection sweeps of Dykstra's method.
+        enabled: False turns the layer off (the paper's cascade as published).
+    """
+
+    distance: float = 0.45
+    rate: float = 2.0
+    max_acc: float = 4.0
+    horizon: float = 1.5
+    sweeps: int = 8
+    enabled: bool = True
+
+    def vector(self) -> np.ndarray:
+        return np.array([self.distance, self.rate, self.max_acc, self.horizon, float(self.sweeps)])
+
+
+@nb.njit(cache=True)
+def _constraints_one(i, rows, pos, vel, leader, leader_acc, g, normals, bounds):
+    """The half-spaces ``n . a_i >= b`` of row ``i`` against the other ``rows`` of its env and the leader;
+    returns their number."""
+    ds, lam, horizon = g[0], g[1], g[3]
+    m = 0
+    for r in range(rows.size + 1):
+        if r < rows.size:
+            j = rows[r]
+            if j == i:
+                continue
+            dpx, dpy = pos[i, 0] - pos[j, 0], pos[i, 1] - pos[j, 1]
+            dvx, dvy = vel[i, 0] - vel[j, 0], vel[i, 1] - vel[j, 1]
+            share, ajx, ajy = 0.5, 0.0, 0.0
+        else:  # the leader (scripted, non-cooperative): the follower takes all of it
+            dpx, dpy = pos[i, 0] - leader[i, 0], pos[i, 1] - leader[i, 1]
+            dvx, dvy = vel[i, 0] - leader[i, 2], vel[i, 1] - leader[i, 3]
+            share, ajx, ajy = 1.0, leader_acc[i, 0], leader_acc[i, 1]
+        d2 = dpx * dpx + dpy * dpy
+        if d2 > (ds + horizon) ** 2:
+            continue
+        h = d2 - ds * ds
+        rhs = -(dvx * dvx + dvy * dvy) - 2.0 * lam * (dpx * dvx + dpy * dvy) - 0.5 * lam * lam * h
+        if share < 1.0:
+            b = share * rhs
+        else:
+            b = dpx * ajx + dpy * ajy + rhs
+        normals[m, 0] = dpx
+        normals[m, 1] = dpy
+        bounds[m] = b
+        m += 1
+    return m
+
+
+@nb.njit(cache=True)
+def separation_filter(idx, N, pos, vel, leader, leader_acc, acc, g, active_out):
+    """Filter the horizontal acceleration commands ``acc`` (k, 2) in place.
+
+    Args:
+        idx: slot index of each row (env ``idx // N``); rows of one env constrain each other.
+        N: followers per env.
+        pos, vel: (k, 2) measured horizontal positions and velocities of the rows.
+        leader: (k, 4) the leader's position and velocity ``(x, y, vx, vy)`` in each row's last message.
+        leader_acc: (k, 2) the leader's acceleration from that message.
+        g: :meth:`SeparationGains.vector`.
+        active_out: (k,) set to the number of constraints the row's unfiltered command violated.
+    """
+    k = idx.size
+    order = np.argsort(idx // N, kind="mergesort")
+    env = idx // N
+    sweeps = int(g[4])
+    amax = g[2]
+    normals = np.empty((k + 1, 2))
+    bounds = np.empty(k + 1)
+    corr = np.zeros((k + 1, 2))
+    start = 0
+    while start < k:
+        e = env[order[start]]
+        stop = start
+        while stop < k and env[order[stop]] == e:
+            stop += 1
+        rows = order[start:stop]
+        for i in rows:
+            m = _constraints_one(i, rows, pos, vel, leader, leader_acc, g, normals, bounds)
+            active_out[i] = 0
+            if m == 0:
+                continue
+            ax, ay = acc[i, 0], acc[i, 1]
+            for c in range(m):
+                if normals[c, 0] * ax + normals[c, 1] * ay < bounds[c]:
+                    active_out[i] += 1
+            if active_out[i] == 0:
+                continue
+            # Dykstra's cyclic projections onto the half-spaces: the closest point of their intersection
+            for c in range(m):
+                corr[c, 0] = 0.0
+                corr[c, 1] = 0.0
+            x, y = ax, ay
+            for _ in range(sweeps):
+                for c in range(m):
+                    nx, ny = normals[c, 0], normals[c, 1]
+                    px, py = x + corr[c, 0], y + corr[c, 1]
+                    nn = nx * nx + ny * ny
+                    s = nx * px + ny * py
+                    if s < bounds[c] and nn > 1e-12:
+                        t = (bounds[c] - s) / nn
+                        qx, qy = px + t * nx, py + t * ny
+                    else:
+                        qx, qy = px, py
+                    corr[c, 0] = px - qx
+                    corr[c, 1] = py - qy
+                    x, y = qx, qy
+            norm = np.sqrt(x * x + y * y)
+            if norm > amax:
+                x *= amax / norm
+                y *= amax / norm
+            acc[i, 0] = x
+            acc[i, 1] = y
+        start = stop

@@ -1,0 +1,73 @@
+"""agents.safety: the separation CBF filter against hand-computed projections, and in closed loop."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import agents
+from agents.safety import SeparationGains, separation_filter
+from baselines.batched_eval import run_batch
+from swarm_env.dynamics import STATUS_NAMES
+
+G = SeparationGains()
+
+
+def _filter(pos, vel, acc, leader=None, leader_acc=None, idx=None, N=None, gains=G):
+    k = len(pos)
+    pos, vel, acc = (np.array(a, dtype=float) for a in (pos, vel, acc))
+    leader = np.full((k, 4), 100.0) if leader is None else np.array(leader, dtype=float)  # far away
+    leader_acc = np.zeros((k, 2)) if leader_acc is None else np.array(leader_acc, dtype=float)
+    idx = np.arange(k) if idx is None else np.array(idx)
+    active = np.zeros(k, dtype=np.int64)
+    separation_filter(idx, k if N is None else N, pos, vel, leader, leader_acc, acc, gains.vector(), active)
+    return acc, active
+
+
+def test_head_on_pair_is_the_least_change_projection_onto_the_half_space():
+    # two followers 0.6 m apart on the x axis closing at 1 m/s each, both commanded to keep going
+    pos, vel = [[0.0, 0.0], [0.6, 0.0]], [[1.0, 0.0], [-1.0, 0.0]]
+    acc, active = _filter(pos, vel, [[0.0, 0.5], [0.0, 0.0]])
+    lam, ds = G.rate, G.distance
+    dp, dv = np.array([-0.6, 0.0]), np.array([2.0, 0.0])
+    h = dp @ dp - ds**2
+    b = 0.5 * (-(dv @ dv) - 2 * lam * (dp @ dv) - 0.5 * lam**2 * h)  # half of the pair's requirement
+    t = (b - dp @ np.array([0.0, 0.5])) / (dp @ dp)
+    np.testing.assert_allclose(acc[0], np.array([0.0, 0.5]) + t * dp, rtol=1e-12)
+    assert dp @ acc[0] == pytest.approx(b) and active.tolist() == [1, 1]
+    assert acc[0, 0] < 0 < acc[1, 0]  # both brake; the lateral command of the first is kept
+    assert acc[0, 1] == pytest.approx(0.5)
+
+
+def test_far_apart_or_separating_pairs_and_other_envs_are_left_alone():
+    acc0 = [[0.3, -0.2], [0.1, 0.4]]
+    acc, active = _filter([[0.0, 0.0], [3.0, 0.0]], [[1.0, 0.0], [-1.0, 0.0]], acc0)  # beyond distance + horizon
+    np.testing.assert_array_equal(acc, acc0)
+    acc, active = _filter([[0.0, 0.0], [0.6, 0.0]], [[-1.0, 0.0], [1.0, 0.0]], acc0)  # moving apart
+    np.testing.assert_array_equal(acc, acc0)
+    assert active.sum() == 0
+    # the same head-on rows in two different envs (slots 0 and 3 of a 2-follower batch) do not interact
+    acc, active = _filter([[0.0, 0.0], [0.6, 0.0]], [[1.0, 0.0], [-1.0, 0.0]], acc0, idx=[0, 3], N=2)
+    np.testing.assert_array_equal(acc, acc0)
+
+
+def test_the_leader_takes_no_share():
+    # a follower closing on a hovering leader takes the whole requirement: dp . a >= rhs
+    acc, _ = _filter([[0.0, 0.0]], [[1.0, 0.0]], [[0.0, 0.0]], leader=[[0.6, 0.0, 0.0, 0.0]])
+    lam, ds = G.rate, G.distance
+    dp, dv = np.array([-0.6, 0.0]), np.array([1.0, 0.0])
+    rhs = -(dv @ dv) - 2 * lam * (dp @ dv) - 0.5 * lam**2 * (dp @ dp - ds**2)
+    assert dp @ acc[0] == pytest.approx(rhs)
+
+
+@pytest.mark.parametrize("faults", [None, "default"])
+def test_large_swarm_flies_without_collisions_and_without_the_layer_it_does_not(faults):
+    col = STATUS_NAMES.index("collision")
+    kw = {} if faults == "default" else {"faults": None}
+    safe = run_batch("smo_ftc", "large_swarm", 4, seed=0, **kw)
+    assert (safe.status == col).sum() == 0
+    if faults is None:
+        assert not safe.crashed.any()
+        unsafe = run_batch(lambda v: agents.make("smo_ftc", v, separation=SeparationGains(enabled=False)),
+                           "large_swarm", 4, seed=0, **kw)  # fmt: skip
+        assert (unsafe.status == col).sum() > 0  # the test can fail: the layer is what prevents them
