@@ -276,7 +276,8 @@ def bench_vec(seconds: float, repeats: int, emit) -> None:
 
     rsteps = _timed(rwork, seconds, repeats)
     rrate = rsteps * rcount[1] / rcount[0]
-    print(f"{f'residual vec_env {E} x {N} (smo_ftc)':>34} {rrate:>14,.0f} {rsteps * E * N:>13,.0f} {1e6 / rsteps:>9.1f}")
+    label = f"residual vec_env {E} x {N} (smo_ftc)"
+    print(f"{label:>34} {rrate:>14,.0f} {rsteps * E * N:>13,.0f} {1e6 / rsteps:>9.1f}")
     obs = rvec.reset()
     pol = agents.make("smo_ftc", rvec)
     psteps = _timed(lambda: (pol.act_array(obs), 1)[1], seconds / 2, repeats)

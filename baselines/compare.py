@@ -65,7 +65,7 @@ def compare(policies: list[str], scenarios: list[str], episodes: int, seed: int,
                          "us_per_agent_step": 1e6 * res.wall_s / max(res.agent_steps, 1)}  # fmt: skip
         if reference in per:
             ref = per[reference]["per_episode"]
-            for name, r in per.items():
+            for r in per.values():
                 r["vs_reference"] = {k: paired_difference(r["per_episode"][k], ref[k]) for k, *_ in METRICS}
         out["scenarios"][scenario] = per
     return out

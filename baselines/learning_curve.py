@@ -49,7 +49,8 @@ def plot(runs: list[Path], labels: list[str], out: Path, target_rmse: float | No
     if target_rmse is not None:
         axes[2].axhline(100 * target_rmse, color="k", lw=0.8, ls="--", label=f"{100 * target_rmse:.0f} cm target")
     if reference is not None:
-        axes[2].axhline(100 * reference[1], color="g", lw=0.8, ls=":", label=f"{reference[0]}: {100 * reference[1]:.1f} cm")
+        label = f"{reference[0]}: {100 * reference[1]:.1f} cm"
+        axes[2].axhline(100 * reference[1], color="g", lw=0.8, ls=":", label=label)
     for ax in axes:
         ax.set_xlabel("training wall time [min]")
         ax.grid(alpha=0.3)

@@ -33,7 +33,6 @@ from contextlib import contextmanager
 from pathlib import Path
 
 import numba
-import numpy as np
 
 WORKERS = max(1, min(4, os.cpu_count() or 1))
 _POOL: ThreadPoolExecutor | None = None

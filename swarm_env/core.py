@@ -869,7 +869,8 @@ class SwarmSim:
         specs = self._fault_specs[e]
         if specs and isinstance(specs[0], dict):  # a draw of the FaultProcess, not turned into specs yet
             draw, k = specs
-            specs = self._fault_specs[e] = _fault_specs(self.config.faults, {n: v[k : k + 1] for n, v in draw.items()})[0]
+            row = {n: v[k : k + 1] for n, v in draw.items()}
+            specs = self._fault_specs[e] = _fault_specs(self.config.faults, row)[0]
         return specs
 
     def produced_thrust(self) -> np.ndarray:
