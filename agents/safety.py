@@ -106,8 +106,8 @@ def separation_filter(idx, N, pos, vel, leader, leader_acc, acc, g, active_out):
         active_out: (k,) set to the number of constraints the row's unfiltered command violated.
     """
     k = idx.size
-    order = np.argsort(idx // N, kind="mergesort")
     env = idx // N
+    order = np.argsort(env, kind="mergesort")
     sweeps = int(g[4])
     amax = g[2]
     normals = np.empty((k + 1, 2))

@@ -26,6 +26,7 @@ variance both share).
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -65,7 +66,8 @@ class BatchResult:
 
     def per_episode(self) -> dict[str, np.ndarray]:
         """One value per episode (K,) for each summary metric (NaN where the episode has none)."""
-        with np.errstate(invalid="ignore"), _quiet():
+        # an episode without faulty followers gives NaN by design: no "Mean of empty slice" warning for it
+        with np.errstate(invalid="ignore"), warnings.catch_warnings(action="ignore", category=RuntimeWarning):
             pf = np.where(self.faulty, 1.0, np.nan)
             return {
                 "crash_rate": self.crashed.mean(axis=1),
@@ -76,20 +78,6 @@ class BatchResult:
                 "post_fault_height_rmse_m": np.nanmean(self.post_fault_height_rmse_m * pf, axis=1),
                 "return": self.returns.mean(axis=1),
             }
-
-
-class _quiet:
-    """Silence numpy's "Mean of empty slice" (an episode without faulty followers gives NaN, by design)."""
-
-    def __enter__(self):
-        import warnings
-
-        self._w = warnings.catch_warnings()
-        self._w.__enter__()
-        warnings.simplefilter("ignore", RuntimeWarning)
-
-    def __exit__(self, *exc):
-        self._w.__exit__(*exc)
 
 
 def mean_ci(values, level: float = 0.95) -> tuple[float, float, float]:

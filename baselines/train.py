@@ -334,10 +334,10 @@ def _task_eval():
                 for r in self.rows:
                     f.write(",".join("" if v is None else str(v) if isinstance(v, int) else f"{v:.6g}"
                                      for v in r.values()) + "\n")  # fmt: skip
-            hz = self.model.get_env().get_attr("config")[0].control_hz
+            config = self.model.get_env().get_attr("config")[0]
             self.results.append(res.returns.mean(axis=1))
-            self.lengths.append(np.minimum(np.nan_to_num(res.crash_s, posinf=np.inf).max(axis=1) * hz,
-                                           self.model.get_env().get_attr("config")[0].episode_steps))  # fmt: skip
+            # an episode lasts until its last follower crashed, or the full length
+            self.lengths.append(np.minimum(res.crash_s.max(axis=1) * config.control_hz, config.episode_steps))
             np.savez(self.out / "evaluations.npz", timesteps=np.array([r["timesteps"] for r in self.rows]),
                      results=np.array(self.results), ep_lengths=np.array(self.lengths))  # fmt: skip
             for k, v in row.items():
