@@ -120,6 +120,12 @@ class Policy:
         """Per-agent internal signals (observer estimates for policies with an observer)."""
         return {}
 
+    def fault_estimates(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """A fault-estimating policy's per-slot ``(effectiveness_hat, detected)`` arrays (num_slots, 4), updated in
+        place every step (read them after each ``act_array``); None for a policy without a fault estimator (a
+        privileged policy that reads the truth included). The benchmark's detection metrics come from these."""
+        return None
+
     # -- internals
     def _full_reset(self) -> None:
         self._reset_state()

@@ -220,6 +220,9 @@ class SMOFTC(FTCCascade):
         # the estimate is the multiplicative form of f_hat; compensate with it (no separate bias)
         return lam, np.zeros_like(bias), det
 
+    def fault_estimates(self):
+        return self.lam_hat, self.detected
+
     def diagnostics(self) -> dict[str, dict[str, np.ndarray]]:
         return {
             a: {

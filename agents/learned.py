@@ -207,6 +207,9 @@ class ResidualLearnedPolicy(Policy):
     def diagnostics(self):
         return self.base.diagnostics() if self.base is not None else {}
 
+    def fault_estimates(self):
+        return self.base.fault_estimates() if self.base is not None else None
+
 
 def load(path, env, deterministic: bool = True) -> Policy:
     """A policy from a ``baselines/train.py`` run folder or model ``.zip`` for ``env`` (any face): a

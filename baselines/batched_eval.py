@@ -52,6 +52,36 @@ class BatchResult:
     returns: np.ndarray
     wall_s: float
     agent_steps: int
+    act_s: float = math.nan
+    act_agent_steps: int = 0
+    seed: int = 0
+    dt: float = math.nan
+    settle_s: float = SETTLE_S
+    specs: tuple = ()
+    series: dict | None = None
+    top_view: np.ndarray | None = None
+
+    @property
+    def act_us_per_agent_step(self) -> float:
+        """The policy's compute per agent-step [us] (``act_array`` over the batch, after the warm-up steps)."""
+        return 1e6 * self.act_s / self.act_agent_steps if self.act_agent_steps else math.nan
+
+    def episode_series(self, e: int) -> dict:
+        """The recorded series of episode ``e`` in the layout of :func:`baselines.metrics.episode_metrics`
+        (``run_batch(..., record=True)``)."""
+        if self.series is None:
+            raise ValueError("episode_series needs run_batch(..., record=True)")
+        s = {k: v[:, e] for k, v in self.series.items() if v.ndim >= 2 and k not in ("effort", "saturation")}
+        s.update(status=self.status[e], crash_s=self.crash_s[e], effort=self.series["effort"][e],
+                 saturation=self.series["saturation"][e])  # fmt: skip
+        s["return"] = self.returns[e]
+        return s
+
+    def episode_metrics(self, e: int) -> tuple[dict, list[dict]]:
+        """Swarm-level values and per-onset records of episode ``e`` (:func:`baselines.metrics.episode_metrics`)."""
+        from .metrics import episode_metrics
+
+        return episode_metrics(self.episode_series(e), self.specs[e], self.dt, self.settle_s)
 
     @property
     def episodes(self) -> int:
@@ -101,17 +131,25 @@ def paired_difference(a, b, level: float = 0.95) -> tuple[float, float, float]:
     return mean_ci(a[ok] - b[ok], level)
 
 
-def run_batch(policy, scenario, episodes: int, seed: int = 0, settle_s: float = SETTLE_S, **overrides) -> BatchResult:
+def run_batch(policy, scenario, episodes: int, seed: int = 0, settle_s: float = SETTLE_S, *, record: bool = False,
+              warmup_steps: int = 20, threads: int | None = None, probe=None, progress=None,
+              **overrides) -> BatchResult:  # fmt: skip
     """Fly ``episodes`` episodes of ``scenario`` (one per env of ``swarm_env.vec_env(scenario, num_envs=episodes,
     **overrides)``, env ``k`` seeded ``seed + k``) with ``policy``: a policy name (``agents.make``), or a factory
     ``policy(venv)`` returning an object with ``act_array(obs, truth=None)`` and ``reset(seed=...)`` (a privileged
-    one gets the true faults). See the module docstring for the records."""
+    one gets the true faults). See the module docstring for the records.
+
+    ``record``: also keep the time series the benchmark's metrics need (``BatchResult.series``, float32 errors,
+    the observer's flags and estimates for policies with ``fault_estimates()``) and env 0's top view;
+    ``warmup_steps``: the policy's compute is timed after these steps (numba compilation, caches);
+    ``threads``: the simulator's numba threads; ``probe(sim, k)`` is called before step ``k`` (tests);
+    ``progress(steps_done)`` every 50 steps."""
     import time
 
     import agents
     import swarm_env
 
-    venv = swarm_env.vec_env(scenario, num_envs=episodes, **overrides)
+    venv = swarm_env.vec_env(scenario, num_envs=episodes, threads=threads, **overrides)
     venv.autoreset = False  # each env flies exactly one episode; its records stay readable after it ends
     policy = agents.make(policy, venv) if isinstance(policy, str) else policy(venv)
     sim, task = venv.sim, venv.task
@@ -130,15 +168,37 @@ def run_batch(policy, scenario, episodes: int, seed: int = 0, settle_s: float = 
     returns = np.zeros((E, N))
     agent_steps = 0
     privileged = getattr(policy, "privileged", False)
+    estimates = getattr(policy, "fault_estimates", lambda: None)() if record else None
+    series = top = None
+    if record:
+        series = {"flying": np.zeros((T, E, N), bool), "formation": np.full((T, E, N), np.nan, np.float32),
+                  "height": np.full((T, E, N), np.nan, np.float32), "effort": np.zeros((E, N)),
+                  "saturation": np.zeros((E, N))}  # fmt: skip
+        if estimates is not None:
+            series.update(detected=np.zeros((T, E, N, 4), bool), active=np.zeros((T, E, N, 4), bool),
+                          effectiveness_hat=np.ones((T, E, N, 4), np.float32),
+                          effectiveness=np.ones((T, E, N, 4), np.float32))  # fmt: skip
+        top = np.full((T, N + 1, 2), np.nan)  # env 0: followers, then the leader (x, y) [m]
+        motor_samples = np.zeros((E, N))
+        fmax, hover = sim.params.max_thrust, sim.params.hover_thrust
+    act_s, act_steps = 0.0, 0
     t0 = time.perf_counter()
     for k in range(1, T + 1):
+        if probe is not None:
+            probe(sim, k)
         truth = None
         if privileged:
             f = sim.fault_state()
             truth = {name: f[name].reshape(-1, 4) for name in ("effectiveness", "bias")}
         flying = venv.in_episode.reshape(E, N)
-        agent_steps += int(flying.sum())
-        obs, rew, _, _ = venv.step(policy.act_array(obs, truth=truth))
+        n_flying = int(flying.sum())
+        agent_steps += n_flying
+        ta = time.perf_counter()
+        actions = policy.act_array(obs, truth=truth)
+        if k > warmup_steps:
+            act_s += time.perf_counter() - ta
+            act_steps += n_flying
+        obs, rew, _, _ = venv.step(actions)
         now = k * dt
         returns += rew.reshape(E, N)  # 0 for frozen slots
         crash_now = flying & task.terminated
@@ -153,17 +213,45 @@ def run_batch(policy, scenario, episodes: int, seed: int = 0, settle_s: float = 
             sums[base] += np.where(w, e2_form, 0.0)
             sums[base + 1] += np.where(w, e2_h, 0.0)
             sums[base + 2] += w
+        if record:
+            i = k - 1
+            series["flying"][i] = up
+            series["formation"][i] = np.where(up, np.sqrt(e2_form), np.nan)
+            series["height"][i] = np.where(up, np.abs(ferr[..., 2]), np.nan)
+            cmd = sim.thrust_command  # the command applied during this step (vehicles flying at its start)
+            series["effort"] += np.where(flying, np.mean(((cmd - hover) / fmax) ** 2, axis=-1), 0.0)
+            series["saturation"] += np.where(flying, np.mean((cmd <= 1e-6) | (cmd >= fmax - 1e-6), axis=-1), 0.0)
+            motor_samples += flying
+            if estimates is not None:
+                lam_hat, det = (a.reshape(E, N, 4) for a in policy.fault_estimates())
+                fs = sim.fault_state()
+                series["detected"][i] = det
+                series["effectiveness_hat"][i] = lam_hat
+                series["effectiveness"][i] = fs["effectiveness"]
+                series["active"][i] = fs["active"]
+            top[i, :N] = np.where(up[0][:, None], sim.state[0, :, 0:2], np.nan)
+            top[i, N] = sim.leader_state[0, 0:2]
+        if progress is not None and k % 50 == 0:
+            progress(k)
         if not venv.in_episode.any():
             break
     wall = time.perf_counter() - t0
+    if progress is not None:
+        progress(T)
 
     def rms(i):  # sums[i] over its window's sample count sums[3 (i // 3) + 2]
         n = sums[3 * (i // 3) + 2]
         with np.errstate(invalid="ignore", divide="ignore"):
             return np.where(n > 0, np.sqrt(sums[i] / n), np.nan)
 
+    if record:
+        with np.errstate(invalid="ignore", divide="ignore"):
+            for key in ("effort", "saturation"):
+                series[key] = np.where(motor_samples > 0, series[key] / motor_samples, np.nan)
     return BatchResult(
         crashed=crashed, status=status, crash_s=crash_s, faulty=faulty, onset_s=onset,
         formation_rmse_m=rms(0), height_rmse_m=rms(1), post_fault_formation_rmse_m=rms(3),
         post_fault_height_rmse_m=rms(4), returns=returns, wall_s=wall, agent_steps=agent_steps,
+        act_s=act_s, act_agent_steps=act_steps, seed=seed, dt=dt, settle_s=settle_s,
+        specs=tuple(sim.fault_specs(e) for e in range(E)) if record else (), series=series, top_view=top,
     )  # fmt: skip

@@ -1,123 +1,199 @@
-"""Metrics of an episode :class:`~baselines.evaluate.Trace` (DESIGN.md section 5).
+"""Benchmark metrics from the recorded time series of one episode (definitions: ``docs/metrics.md``).
 
-Swarm level: formation RMSE (``||(e_f, e_l)||``) and height RMSE over the evaluation window, crashes,
-control effort and saturation, return, policy cost per agent-step. Per fault: peak formation and height
-deviation after onset and the time to recover, attitude tracking error, and for policies with an observer
-the detection delay, isolation and estimation error. Recovery: the error falls back below its threshold,
-``max(floor, 2 x its RMSE over the 10 s before onset)`` with floors 2 cm (formation) and 3 mm (height), and
-stays there for ``hold_s``.
+Everything is computed from the true state (``SwarmSim.formation_errors``, the fault ground truth) sampled at
+the control rate, ``t_k = k dt`` after step ``k = 1..T``, for the followers while they fly. The inputs are
+plain arrays so every function can be checked against a hand-computed case (``tests/test_metrics.py``):
+
+* :func:`recovery_time`, :func:`window_rms`, :func:`first_time`, :func:`alarm_onsets`: the building blocks;
+* :func:`onset_windows`: each faulty follower's onsets and the window from each to its next onset or the end;
+* :func:`episode_metrics`: one episode's swarm-level values and per-onset records (the benchmark's rows).
+
+Recovery: after an onset at ``t0`` the error is back within its band ``max(floor, 2 x its RMS over the
+``PRE_S`` s before t0)`` (floors ``BAND_FLOOR_M``) and stays there for ``HOLD_S`` s, before the window ends.
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
-from .evaluate import Trace
+from swarm_env.dynamics import STATUS_NAMES
+from swarm_env.faults import INCIPIENT, INTERMITTENT, KIND_CODE, LOE, OVER, PROPELLER
+
+HOLD_S = 2.0
+"""Recovery: the error stays within its band this long [s]."""
+PRE_S = 5.0
+"""The pre-fault reference window [s] of the recovery band."""
+BAND_FLOOR_M = {"formation": 0.02, "height": 0.003}
+"""Floors of the recovery bands [m] (a noise-free pre-fault flight has a zero RMS)."""
+ISOLATION_AFTER_S = 3.0
+"""Isolation is judged this long after the onset [s] (or at the window's last flown sample if earlier)."""
+ESTIMATION_AFTER_S = 2.0
+"""The effectiveness estimation error is taken from this long after the onset [s] to the window's end."""
+EFFECTIVENESS_KINDS = frozenset({LOE, OVER, INTERMITTENT, INCIPIENT, PROPELLER})
+"""Fault kinds whose ground truth is a multiplicative effectiveness (the estimate's meaning); the estimation
+error of bias, stuck, float and hard-over faults is not an effectiveness error and is left out."""
 
 
-def _recovery_time(t, err, t0, threshold, hold_s, window_end):
-    """Seconds from ``t0`` until ``err`` is below ``threshold`` for ``hold_s`` (inf if never in the window)."""
-    sel = (t >= t0) & (t <= window_end)
-    ts, es = t[sel], err[sel]
+def recovery_time(t, err, t0: float, band: float, hold_s: float, t_end: float) -> float:
+    """Seconds from ``t0`` until ``err`` is within ``band`` and stays there for ``hold_s`` (inf if that does not
+    happen with samples ``t0 <= t < t_end``; 0 if it never left the band). NaN samples (not flying) break a run."""
+    t, err = np.asarray(t, dtype=float), np.asarray(err, dtype=float)
+    sel = (t >= t0) & (t < t_end)
+    ts, below = t[sel], (err[sel] <= band)  # NaN compares False
     if ts.size == 0:
         return math.inf
-    below = es <= threshold
-    # the first index from which `below` holds for hold_s
-    run_start = None
-    for i in range(ts.size):
-        if below[i]:
-            if run_start is None:
-                run_start = i
-            if ts[i] - ts[run_start] >= hold_s:
-                return float(ts[run_start] - t0)
-        else:
-            run_start = None
-    return math.inf
+    # start index of the run of `below` each sample belongs to
+    idx = np.arange(ts.size)
+    starts = np.where(below & ~np.concatenate(([False], below[:-1])), idx, -1)
+    run_start = np.maximum.accumulate(starts)
+    ok = below & (run_start >= 0)
+    held = np.flatnonzero(ok & (ts - ts[np.maximum(run_start, 0)] >= hold_s - 1e-9))
+    return float(ts[run_start[held[0]]] - t0) if held.size else math.inf
 
 
-def episode_metrics(tr: Trace, eval_start_s: float = 0.0, hold_s: float = 1.0) -> dict:
-    """Metrics of one episode; the swarm-level ones over ``t >= eval_start_s``."""
-    t = tr.time
-    ev = t >= eval_start_s
-    fe = tr.formation_error
-    form = np.hypot(fe[..., 0], fe[..., 1])  # (T, N)
-    height = np.abs(fe[..., 2])
-    fmax = tr.config.vehicle.max_thrust
-    hover = tr.config.vehicle.hover_thrust
-    cmd = tr.command
-    live = ~np.isnan(form)
-    out: dict = {
-        "scenario": tr.scenario,
-        "policy": tr.policy,
-        "seed": tr.seed,
-        "steps": int(t.size),
-        "formation_rmse_m": float(np.sqrt(np.nanmean(form[ev] ** 2))),
-        "height_rmse_m": float(np.sqrt(np.nanmean(height[ev] ** 2))),
-        "crashes": int(sum(s != "ok" for s in tr.status.values())),
-        "collisions": int(sum(s == "collision" for s in tr.status.values())),
-        "control_effort": float(np.nanmean(((cmd[ev] - hover) / fmax) ** 2)),
-        "saturation_fraction": float(np.mean(((cmd[ev] <= 1e-6) | (cmd[ev] >= fmax - 1e-6))[live[ev]])),
-        "return_per_agent": float(np.nansum(tr.reward) / len(tr.agents)),
-        "act_us_per_agent_step": tr.act_us_per_agent_step,
-        "status": dict(tr.status),
-    }
-    faults = []
-    specs = sorted(tr.fault_specs, key=lambda s: s.onset_s)
-    onsets = [s.onset_s for s in specs]
-    has_observer = not np.all(np.isnan(tr.lam_hat))
-    faulty_motors = {(s.vehicle, s.motor) for s in specs}
-    for j, spec in enumerate(specs):
-        v, m, t0 = spec.vehicle, spec.motor, spec.onset_s
-        if t0 > t[-1]:
-            continue
-        t_next = onsets[j + 1] if j + 1 < len(onsets) else t[-1] + tr.dt
-        window_end = min(t0 + 15.0, t[-1])
-        pre = (t >= max(0.0, t0 - 10.0)) & (t < t0)
-        pre_rms = float(np.sqrt(np.nanmean(form[pre, v] ** 2))) if pre.any() else 0.0
-        pre_h = float(np.sqrt(np.nanmean(height[pre, v] ** 2))) if pre.any() else 0.0
-        post = (t >= t0) & (t <= window_end)
-        rec = {
-            "vehicle": v,
-            "motor": m,
-            "kind": spec.kind,
-            "onset_s": t0,
-            "magnitude": spec.magnitude,
-            "peak_formation_m": float(np.nanmax(form[post, v])) if post.any() else math.nan,
-            "formation_recovery_s": _recovery_time(t, form[:, v], t0, max(0.02, 2 * pre_rms), hold_s, t_next),
-            "peak_height_m": float(np.nanmax(height[post, v])) if post.any() else math.nan,
-            "height_recovery_s": _recovery_time(t, height[:, v], t0, max(0.003, 2 * pre_h), hold_s, t_next),
-        }
-        if not np.all(np.isnan(tr.y_ref[:, v])):
-            att_err = np.abs(tr.state[post, v, 6:8] - tr.y_ref[post, v, 1:3])
-            rec["peak_roll_error_deg"] = float(np.degrees(np.nanmax(att_err[:, 0])))
-            rec["peak_pitch_error_deg"] = float(np.degrees(np.nanmax(att_err[:, 1])))
-        if has_observer:
-            det = tr.detected[:, v, m]
-            after = np.flatnonzero(det & (t >= t0))
-            rec["detection_delay_s"] = float(t[after[0]] - t0) if after.size else math.inf
-            est = (t >= t0 + 2.0) & (t < t_next)
-            if est.any():
-                err = tr.lam_hat[est, v, m] - tr.lam_true[est, v, m]
-                rec["estimation_rmse"] = float(np.sqrt(np.nanmean(err**2)))
-            # isolation: 3 s after onset, the flagged motors of this vehicle are exactly its active faulty ones
-            k3 = np.searchsorted(t, t0 + 3.0)
-            if k3 < t.size:
-                active = {s.motor for s in specs if s.vehicle == v and s.onset_s <= t[k3]}
-                flagged = set(np.flatnonzero(tr.detected[k3, v]).tolist())
-                rec["isolated"] = flagged == active
-        faults.append(rec)
-    out["faults"] = faults
-    if has_observer:
-        false_alarms = 0
-        for v in range(len(tr.agents)):
-            for m in range(4):
-                det = tr.detected[:, v, m]
-                onset = min((s.onset_s for s in specs if (s.vehicle, s.motor) == (v, m)), default=math.inf)
-                if (v, m) not in faulty_motors:
-                    false_alarms += int(det.any())
-                else:
-                    false_alarms += int((det & (t < onset)).any())
-        out["false_alarms"] = false_alarms
+def window_rms(x, mask) -> float:
+    """RMS of ``x`` over the samples in ``mask`` (NaN if none)."""
+    x = np.asarray(x, dtype=float)[np.asarray(mask, dtype=bool)]
+    return float(np.sqrt(np.mean(x * x))) if x.size else math.nan
+
+
+def window_max(x, mask) -> float:
+    """Largest ``x`` over the samples in ``mask`` (NaN if none)."""
+    x = np.asarray(x, dtype=float)[np.asarray(mask, dtype=bool)]
+    return float(x.max()) if x.size else math.nan
+
+
+def first_time(t, flag, t0: float, t_end: float) -> float:
+    """Seconds from ``t0`` to the first sample ``t0 <= t < t_end`` where ``flag`` holds (inf if none)."""
+    t = np.asarray(t, dtype=float)
+    hit = np.flatnonzero(np.asarray(flag, dtype=bool) & (t >= t0) & (t < t_end))
+    return float(t[hit[0]] - t0) if hit.size else math.inf
+
+
+def alarm_onsets(flag, healthy) -> int:
+    """Number of alarms raised on healthy time: samples where ``flag`` turns on (off at the previous sample, or
+    the first sample) while ``healthy``. Arrays (T, ...) over time, counted over every other axis."""
+    flag, healthy = np.asarray(flag, dtype=bool), np.asarray(healthy, dtype=bool)
+    prev = np.concatenate([np.zeros_like(flag[:1]), flag[:-1]])
+    return int((flag & ~prev & healthy).sum())
+
+
+@dataclass(frozen=True)
+class Onset:
+    """One onset of a faulty follower: the motors, kinds and magnitudes of the faults that start at ``t0``,
+    and the window ``[t0, t_end)`` to the follower's next onset or the episode's end."""
+
+    follower: int
+    t0: float
+    t_end: float
+    motors: tuple[int, ...]
+    kinds: tuple[str, ...]
+    magnitudes: tuple
+
+
+def onset_windows(specs, episode_s: float) -> list[Onset]:
+    """The onsets of ``specs`` (FaultSpec) that fall within the episode, per follower in time order."""
+    by_follower: dict[int, dict[float, list]] = {}
+    for s in specs:
+        if s.onset_s < episode_s:
+            by_follower.setdefault(int(s.vehicle), {}).setdefault(float(s.onset_s), []).append(s)
+    out = []
+    for v in sorted(by_follower):
+        times = sorted(by_follower[v])
+        for j, t0 in enumerate(times):
+            group = by_follower[v][t0]
+            t_end = times[j + 1] if j + 1 < len(times) else episode_s + 1e-9
+            out.append(Onset(v, t0, t_end, tuple(int(s.motor) for s in group), tuple(s.kind for s in group),
+                             tuple(s.magnitude for s in group)))  # fmt: skip
     return out
+
+
+def episode_metrics(series: dict, specs, dt: float, settle_s: float) -> tuple[dict, list[dict]]:
+    """Swarm-level values and per-onset records of one episode.
+
+    ``series`` holds arrays over the T recorded steps (``t = (1..T) dt``) for N followers: ``flying`` (T, N)
+    bool (alive after the step), ``formation`` / ``height`` (T, N) the true ``||(e_f, e_l)||`` and ``|e_h|``
+    [m]; ``status`` (N,) final status codes, ``crash_s`` (N,) crash times (inf: flew to the end), ``return``
+    (N,), ``effort`` / ``saturation`` (N,) the follower's mean ``((F_c - F_hover) / F_max)^2`` over its motors and
+    the fraction of its motor-samples at 0 or F_max; for policies with an observer also ``detected`` (T, N, 4)
+    bool, ``effectiveness_hat`` and ``effectiveness`` (T, N, 4) (estimate and truth) and ``active`` (T, N, 4)
+    bool (the fault has started). ``specs``: the episode's FaultSpec."""
+    flying, form, height = series["flying"], series["formation"], series["height"]
+    T, N = flying.shape
+    t = dt * np.arange(1, T + 1)
+    episode_s = T * dt
+    status, crash_s = series["status"], series["crash_s"]
+    settled = flying & (t[:, None] >= settle_s)
+    per_follower = np.array([window_rms(form[:, v], settled[:, v]) for v in range(N)])
+    per_follower_h = np.array([window_rms(height[:, v], settled[:, v]) for v in range(N)])
+    finite = per_follower[np.isfinite(per_follower)]
+    crashed = status > 0
+    swarm: dict = {
+        "crash_rate": float(crashed.mean()),
+        **{f"crash_rate_{name}": float((status == code).mean()) for code, name in enumerate(STATUS_NAMES) if code},
+        "formation_rmse_m": float(finite.mean()) if finite.size else math.nan,
+        "worst_formation_rmse_m": float(finite.max()) if finite.size else math.nan,
+        "height_rmse_m": float(np.nanmean(per_follower_h)) if np.isfinite(per_follower_h).any() else math.nan,
+        "control_effort": float(np.mean(series["effort"])),
+        "saturation_fraction": float(np.mean(series["saturation"])),
+        "return": float(np.mean(series["return"])),
+    }
+    observer = "detected" in series
+    if observer:
+        det = series["detected"]
+        healthy = flying[:, :, None] & ~series["active"]
+        minutes = healthy.sum() * dt / 60.0
+        swarm["false_alarms_per_motor_min"] = float(alarm_onsets(det, healthy) / minutes) if minutes > 0 else math.nan
+        swarm["false_alarm_time_fraction"] = float((det & healthy).sum() / healthy.sum()) if healthy.any() else math.nan
+    records = []
+    for o in onset_windows(specs, episode_s):
+        v = o.follower
+        win = (t >= o.t0) & (t < o.t_end)
+        post = win & flying[:, v]
+        pre = (t >= o.t0 - PRE_S) & (t < o.t0) & flying[:, v]
+        crashed_in = bool(o.t0 <= crash_s[v] < o.t_end)
+        rec = {
+            "follower": v, "onset_s": o.t0, "window_end_s": min(o.t_end, episode_s),
+            "motors": list(o.motors), "kinds": list(o.kinds), "magnitudes": list(o.magnitudes),
+            "lost_before": bool(crash_s[v] < o.t0),
+            "crashed": crashed_in, "crash_kind": STATUS_NAMES[int(status[v])] if crashed_in else None,
+        }  # fmt: skip
+        if rec["lost_before"]:  # the follower crashed before this onset: nothing to measure (the crash is counted)
+            rec["crashed"] = None
+            records.append(rec)
+            continue
+        for name, err in (("formation", form[:, v]), ("height", height[:, v])):
+            band = max(BAND_FLOOR_M[name], 2.0 * window_rms(err, pre)) if pre.any() else BAND_FLOOR_M[name]
+            rec[f"peak_{name}_m"] = window_max(err, post)
+            rec[f"{name}_rmse_m"] = window_rms(err, post)
+            rec_s = recovery_time(t, np.where(flying[:, v], err, np.nan), o.t0, band, HOLD_S, o.t_end)
+            recovered = math.isfinite(rec_s) and not crashed_in  # lost later in the window: not recovered
+            rec[f"{name}_recovered"] = recovered
+            rec[f"{name}_recovery_s"] = rec_s if recovered else math.nan
+            rec[f"{name}_band_m"] = band
+        if observer:
+            motors = list(o.motors)
+            flag = series["detected"][:, v, motors].any(axis=1)
+            delay = first_time(t, flag & flying[:, v], o.t0, o.t_end)
+            rec["detected"] = math.isfinite(delay)
+            rec["detection_delay_s"] = delay if math.isfinite(delay) else math.nan
+            flown = np.flatnonzero(post & (t <= o.t0 + ISOLATION_AFTER_S + 1e-9))
+            if flown.size:
+                k = flown[-1]
+                flagged = set(np.flatnonzero(series["detected"][k, v]).tolist())
+                faulty = set(np.flatnonzero(series["active"][k, v]).tolist())
+                rec["isolated"] = flagged == faulty
+            else:
+                rec["isolated"] = None
+            eff = [m for m, kind in zip(motors, o.kinds, strict=True) if KIND_CODE[kind] in EFFECTIVENESS_KINDS]
+            est = post & (t >= o.t0 + ESTIMATION_AFTER_S)
+            if eff and est.any():
+                e = series["effectiveness_hat"][est][:, v, eff] - series["effectiveness"][est][:, v, eff]
+                rec["estimation_rmse"] = float(np.sqrt(np.mean(e * e)))
+            else:
+                rec["estimation_rmse"] = math.nan
+        records.append(rec)
+    return swarm, records

@@ -18,7 +18,7 @@ import numpy as np
 from swarm_env import MOTOR_NAMES
 
 from ._cli import nonnegative_int, output_dir
-from .evaluate import Trace, rollout
+from .rollout import Trace, rollout
 
 EXPERIMENTS = {"paper_single_fault": "single", "paper_dual_fault": "dual"}
 FIGURES = ("pitch", "roll", "height", "fault_estimate", "motor_commands", "top_view")

@@ -405,12 +405,12 @@ def test_imports_and_construction_have_no_global_side_effects(tmp_path):
         rng_state = np.random.get_state()[1].copy()
         config_layer = numba.config.THREADING_LAYER
 
-        import swarm_env, agents, baselines.paper, baselines.main, baselines.evaluate
+        import swarm_env, agents, baselines.paper, baselines.main, baselines.evaluate, baselines.rollout
         assert numba.config.THREADING_LAYER == config_layer
         threads = numba.get_num_threads()  # (this initializes numba's threading layer)
         layer = numba.threading_layer()
         from swarm_env import SimConfig, SwarmSim
-        from baselines.evaluate import rollout
+        from baselines.rollout import rollout
         from baselines.paper import figures
 
         for kw in ({{}}, {{"threads": 1}}):
@@ -441,7 +441,7 @@ def test_import_leaves_backend_unresolved_and_numba_config_alone():
         import sys
         import matplotlib, numba
         layer, priority = numba.config.THREADING_LAYER, list(numba.config.THREADING_LAYER_PRIORITY)
-        import swarm_env, agents, baselines.paper, baselines.main, baselines.evaluate
+        import swarm_env, agents, baselines.paper, baselines.main, baselines.evaluate, baselines.rollout
         assert "matplotlib.pyplot" not in sys.modules, "pyplot imported at import time"
         assert matplotlib.rcParams._get("backend") is matplotlib.rcsetup._auto_backend_sentinel
         assert (numba.config.THREADING_LAYER, numba.config.THREADING_LAYER_PRIORITY) == (layer, priority)

@@ -128,7 +128,7 @@ def test_simulator_rejects_malformed_indices_and_arrays():
         ("bench_speed", ["--seconds", "-5"], "argument --seconds: expected a finite number > 0, got -5"),
         ("bench_speed", ["--seconds", "nan"], "argument --seconds: expected a finite number > 0"),
         ("bench_speed", ["--json", "{tmp}"], "is a folder; pass a file path"),
-        ("main", ["--seeds", "0"], "argument --seeds: expected an integer >= 1, got 0"),
+        ("main", ["--episodes", "0"], "argument --episodes: expected an integer >= 1, got 0"),
         ("main", ["--out", "{tmp}/file"], "exists and is not a folder"),
         ("paper", ["--seed", "-1"], "argument --seed: expected an integer >= 0, got -1"),
         ("paper", ["--out", "{tmp}/file"], "exists and is not a folder"),

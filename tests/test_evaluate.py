@@ -1,0 +1,193 @@
+"""The benchmark command (baselines.evaluate): pairing, batching invariance, rows that survive crashes, atomic
+outputs, argument errors before compute, and the main job."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import agents
+from agents.base import Policy
+from baselines import evaluate as ev
+from baselines import report
+from baselines.batched_eval import run_batch
+
+
+def _disturbances(policy: str, **kw):
+    """What the episode draws, recorded before every step: the per-step random numbers (sensor noise,
+    turbulence, gates, packet drops), the turbulence state, the leader messages as received (drops, delays);
+    the fault schedule in ``res.specs``."""
+    rec = []
+
+    def probe(sim, k):
+        st = sim._streams
+        rec.append((hashlib.sha1(st.normals.tobytes() + st.uniforms.tobytes() + st.pos.tobytes()).hexdigest(),
+                    sim._turb_x.copy(), sim.leader_messages.copy()))  # fmt: skip
+
+    res = run_batch(policy, "random_faults", 3, seed=7, record=True, probe=probe, episode_seconds=8.0,
+                    comm_drop_prob=0.3, comm_delay_steps=2, **kw)  # fmt: skip
+    return res, rec
+
+
+def test_every_policy_sees_the_same_episode():
+    a, ra = _disturbances("smo_ftc")
+    b, rb = _disturbances("pid")
+    assert a.specs == b.specs and any(a.specs)  # the same faults (kind, motor, onset, magnitude) in every env
+    assert len(ra) == len(rb) == 400
+    np.testing.assert_array_equal(ra[0][1], rb[0][1])  # the turbulence state drawn at reset
+    np.testing.assert_array_equal(a.series["flying"][0], b.series["flying"][0])
+    for (ha, _, ma), (hb, _, mb) in zip(ra, rb, strict=True):
+        assert ha == hb  # the draws driving noise, turbulence, gates and packet drops
+        np.testing.assert_array_equal(ma, mb)  # the leader's messages as received: the same drops and delays
+    # (the realised gust is the same frozen field seen at each vehicle's own airspeed, MIL-F-8785C: its filter
+    # state follows the policies' speeds, docs/metrics.md)
+    assert not np.array_equal(a.series["formation"], b.series["formation"])  # the policies do fly differently
+
+
+def test_results_do_not_depend_on_chunking_or_workers():
+    kw = dict(policies=["smo_ftc", "nominal"], scenarios=["random_faults"], episodes=4, seed=3)
+    whole = ev.summarize(ev.run_jobs(ev.plan(**kw, chunk=4), progress_bar=False))
+    split = ev.summarize(ev.run_jobs(ev.plan(**kw, chunk=1), workers=2, progress_bar=False))
+    for p in ("smo_ftc", "nominal"):
+        one, two = whole["random_faults"][p], split["random_faults"][p]
+        assert json.dumps(ev._json_safe(one["episodes"])) == json.dumps(ev._json_safe(two["episodes"]))
+        for key, ci in one["summary"].items():
+            if key != "swarm.us_per_agent_step":
+                np.testing.assert_array_equal(ci, two["summary"][key])
+        np.testing.assert_array_equal(one["traces"]["height"], two["traces"]["height"])
+        assert one["top_view"] is not None and np.array_equal(one["top_view"], two["top_view"], equal_nan=True)
+
+
+class _CutAt(Policy):
+    """The nominal cascade until ``cut_s``, then every motor off (the follower falls)."""
+
+    cut_s = 0.0
+
+    def __init__(self, env):
+        super().__init__(env)
+        self.inner = agents.make("nominal", env)
+        self.k = 0
+
+    def reset(self, seed=None, slots=None):
+        super().reset(seed=seed, slots=slots)
+        self.inner.reset(seed=seed, slots=slots)
+        self.k = 0
+
+    def act_array(self, obs, slots=None, truth=None):
+        self.k += 1
+        out = self.inner.act_array(obs, slots)
+        return out if self.k * self.dt < self.cut_s else np.full_like(out, -1.0)
+
+
+@pytest.fixture
+def crashing_policies(monkeypatch):
+    names = []
+    for name, cut in (("cut_before", 20.0), ("cut_between", 40.0), ("cut_after", 60.0)):
+        monkeypatch.setitem(agents.POLICIES, name, type(name, (_CutAt,), {"name": name, "cut_s": cut}))
+        names.append(name)
+    return names
+
+
+def test_crashes_before_between_and_after_the_onsets_keep_their_rows(tmp_path, crashing_policies):
+    table = ev.evaluate(["smo_ftc", *crashing_policies], ["paper_dual_fault"], 2, 0, tmp_path, figures=False,
+                        progress_bar=False)  # fmt: skip
+    per = table["paper_dual_fault"]
+    md = (tmp_path / "summary.md").read_text()
+    for name in crashing_policies:
+        assert f"| {name} |" in md
+        assert per[name]["summary"]["swarm.crash_rate"][0] == 1.0
+        onsets = [o for e in per[name]["episodes"] for o in e["onsets"]]
+        assert len(onsets) == 2 * 2  # the two onsets of uav_0 in each episode are kept
+    lost = [[o["lost_before"] for o in e["onsets"]] for e in per["cut_before"]["episodes"]]
+    assert lost == [[True, True]] * 2
+    crashed = [[o["crashed"] for o in e["onsets"]] for e in per["cut_between"]["episodes"]]
+    assert crashed == [[True, None]] * 2  # falls between 35 s and 49 s: lost in the first window
+    for e in per["cut_after"]["episodes"]:  # healthy through the first window, falls in the second
+        first, second = e["onsets"]
+        assert (first["crashed"], second["crashed"]) == (False, True)
+        assert first["peak_height_m"] < 0.05 < 0.5 < second["peak_height_m"]
+    assert per["cut_after"]["summary"]["fault.crashed"][0] == 0.5
+    assert per["smo_ftc"]["summary"]["fault.crashed"][0] == 0.0
+    csv = (tmp_path / "summary.csv").read_text()
+    assert csv.count("cut_between,swarm.crash_rate,1.0") == 1
+    doc = json.loads((tmp_path / "episodes/paper_dual_fault/cut_between.json").read_text())
+    assert len(doc["episodes"]) == 2 and doc["summary"]["swarm.crash_rate"][0] == 1.0
+
+
+def test_an_interrupted_run_leaves_the_previous_results(tmp_path, monkeypatch):
+    args = (["nominal"], ["random_faults"], 2, 0, tmp_path)
+    ev.evaluate(*args, figures=False, progress_bar=False)
+    before = {p.relative_to(tmp_path): p.read_bytes() for p in tmp_path.rglob("*") if p.is_file()}
+    assert {str(p) for p in before} >= {"summary.md", "summary.csv", "run.json", "episodes/random_faults/nominal.json"}
+    real = report.write_all
+
+    def interrupted(table, meta, folder, figures=True):
+        real(table, meta, folder, figures)  # every file written into the staging folder, then ^C
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(report, "write_all", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        ev.evaluate(["nominal"], ["random_faults"], 3, 5, tmp_path, figures=False, progress_bar=False)
+    after = {p.relative_to(tmp_path): p.read_bytes() for p in tmp_path.rglob("*") if p.is_file()}
+    assert after == before  # nothing replaced, no staging folder left behind
+    manifest = json.loads((tmp_path / "run.json").read_text())
+    assert manifest["episodes"] == 2 and "summary.md" in manifest["files"]
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["--episodes", "0"], "expected an integer >= 1"),
+        (["--policies", "smo_ftc", "nope"], "unknown policy 'nope'"),
+        (["--scenarios", "nowhere"], "unknown scenario 'nowhere'"),
+        (["--policies", "smo_ftc", "smo_ftc=runs/x"], "must be unique"),
+        (["--policies", "mine=/no/such/run"], "expected NAME=RUN_PATH"),
+        (["--seed", "-1"], "expected an integer >= 0"),
+        (["--workers", "0"], "expected an integer >= 1"),
+    ],
+)
+def test_bad_arguments_are_rejected_before_any_compute(argv, message, capsys, monkeypatch, tmp_path):
+    monkeypatch.setattr(ev, "run_jobs", lambda *a, **k: pytest.fail("computed before validating"))
+    with pytest.raises(SystemExit) as exc:
+        ev.main([*argv, "--out", str(tmp_path)])
+    assert exc.value.code == 2 and message in capsys.readouterr().err
+
+
+def test_out_pointing_at_a_file_is_an_argument_error(tmp_path, capsys):
+    f = tmp_path / "file.txt"
+    f.write_text("x")
+    with pytest.raises(SystemExit) as exc:
+        ev.main(["--out", str(f)])
+    assert exc.value.code == 2 and "is not a folder" in capsys.readouterr().err
+
+
+def test_bootstrap_interval():
+    m, lo, hi, n = ev.bootstrap_ci([0.0, 0.0, 1.0, 1.0, np.nan])
+    assert (m, n) == (0.5, 4) and 0.0 <= lo < 0.5 < hi <= 1.0  # a rate's interval stays within [0, 1]
+    assert ev.bootstrap_ci([2.0, 2.0]) == (2.0, 2.0, 2.0, 2)
+    assert math.isnan(ev.bootstrap_ci([np.nan])[0])
+    rng = np.random.default_rng(0)
+    x = rng.normal(10.0, 1.0, 400)
+    _, lo, hi, _ = ev.bootstrap_ci(x)
+    half = 1.96 / math.sqrt(400)  # the normal-theory half width for sigma = 1
+    assert hi - lo == pytest.approx(2 * half, rel=0.15)
+
+
+def test_main_job_writes_the_benchmark(tmp_path):
+    out = subprocess.run(
+        [sys.executable, "-m", "baselines.main", "--episodes", "2", "--policies", "smo_ftc", "nominal", "--scenarios",
+         "paper_single_fault", "severe_faults", "--no-paper-figures", "--no-progress", "--out", str(tmp_path)],
+        capture_output=True, text=True, timeout=600, check=True,
+    ).stdout  # fmt: skip
+    assert "## paper_single_fault" in out and "## severe_faults" in out and "| smo_ftc |" in out
+    assert "This run, smo_ftc, paper_single_fault" in out
+    files = json.loads((tmp_path / "run.json").read_text())["files"]
+    for f in ("summary.md", "summary.csv", "episodes/severe_faults/nominal.json", "figures/severe_faults_bars.png",
+              "figures/severe_faults_onsets.png", "figures/paper_single_fault_top_view.png"):  # fmt: skip
+        assert f in files and (tmp_path / f).stat().st_size > 0
