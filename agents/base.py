@@ -84,7 +84,7 @@ class Policy:
         names, idx, obs = self._stack(observations)
         truth = None
         if self.privileged and infos is not None:
-            truth = {k: np.stack([infos[a]["fault"][k] for a in names]) for k in ("effectiveness", "bias")}
+            truth = {k: np.stack([infos[a][f"fault_{k}"] for a in names]) for k in ("effectiveness", "bias")}
         actions = self._actions(idx, obs, truth)
         return {a: actions[k] for k, a in enumerate(names)}
 

@@ -245,7 +245,8 @@ class SMOFTCFullOrder(SMOFTC):
 
 class OracleFTC(FTCCascade):
     """``agents.make("oracle_ftc", env)``: PRIVILEGED. Compensates with the true fault from ``infos``
-    (``infos[agent]["fault"]``); an upper bound for what perfect fault estimation would give."""
+    (``infos[agent]["fault_effectiveness"]``, ``["fault_bias"]``); an upper bound for what perfect fault
+    estimation would give."""
 
     name = "oracle_ftc"
     privileged = True

@@ -15,6 +15,7 @@ import numpy as np
 
 import agents
 import swarm_env
+from swarm_env import STATUS_NAMES
 
 
 @dataclass
@@ -87,13 +88,13 @@ def rollout(policy_name: str, scenario: str | swarm_env.ScenarioConfig, seed: in
             rec["state"][k, i] = info["state"]
             rec["formation_error"][k, i] = info["formation_error"]
             rec["command"][k, i] = info["thrust_command"]
-            rec["lam_true"][k, i] = info["fault"]["effectiveness"]
-            rec["bias_true"][k, i] = info["fault"]["bias"]
+            rec["lam_true"][k, i] = info["fault_effectiveness"]
+            rec["bias_true"][k, i] = info["fault_bias"]
             rec["reward"][k, i] = rewards[a]
             if a in diag:
                 rec["lam_hat"][k, i] = diag[a]["effectiveness_hat"]
                 rec["detected"][k, i] = diag[a]["fault_detected"]
-            status[a] = info["status"]
+            status[a] = STATUS_NAMES[info["status"]]
         t_log[k] = infos[next(iter(infos))]["time_s"]
         leader[k] = env.sim.leader_state[0]
         k += 1

@@ -9,7 +9,18 @@ from .config import Limits, SimConfig
 from .core import LEADER_NAMES, MEASUREMENT_NAMES, MESSAGE_NAMES, SwarmSim
 from .disturbances import ParamUncertainty, SensorNoise, Turbulence
 from .dynamics import STATUS_NAMES
-from .env import OBS_DIM, OBS_LAYOUT, OBS_NAMES, SwarmParallelEnv, TaskLayer, env, parallel_env, raw_env
+from .env import (
+    CRASHED_MODES,
+    OBS_DIM,
+    OBS_LAYOUT,
+    OBS_NAMES,
+    SwarmParallelEnv,
+    TaskLayer,
+    env,
+    parallel_env,
+    raw_env,
+    readable_info,
+)
 from .errors import (
     ActionError,
     ConfigError,
@@ -63,6 +74,7 @@ def __getattr__(name: str):
 _register()
 
 __all__ = [
+    "CRASHED_MODES",
     "OBS_DIM",
     "OBS_LAYOUT",
     "OBS_NAMES",
@@ -80,6 +92,7 @@ __all__ = [
     "env",
     "make_scenario",
     "parallel_env",
+    "readable_info",
     "raw_env",
     "scenarios",
     "ActionError",

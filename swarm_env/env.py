@@ -73,16 +73,37 @@ uncertainty and start jitter are drawn per episode from the reset seed.
 
 ``terminations[agent]``: the agent crashed (ground impact, tilt limit / loss of control, arena exit,
 collision); ``infos[agent]["status"]`` says which. ``truncations[agent]``: ``episode_seconds`` (or
-``max_cycles`` steps) reached. Finished agents leave ``env.agents``.
+``max_cycles`` steps) reached. Finished agents leave ``env.agents``; an action still passed for one of them
+on a later step is ignored (as PettingZoo's ``aec_to_parallel`` does); a name that was never an agent raises
+:class:`~swarm_env.errors.ActionError`.
+
+``crashed="freeze"`` keeps the agent set constant (for libraries that need one): a crashed follower stays in
+``env.agents``, frozen: its crash penalty comes on its crash step, then reward 0, a zero observation and
+``infos[agent]["frozen"] = True``; its actions are ignored (and may be left out). The episode is the team's: it
+ends on one step for every agent, when the time limit is reached or every follower has crashed, and that step
+reports ``terminations`` and ``truncations`` True for every agent (SuperSuit 3.11's ``black_death_v3`` ends an
+episode only then); ``infos[agent]["frozen"]`` (crashed) and ``infos[agent]["time_limit"]`` say why.
+
+## Infos
+
+Flat keys with numeric values only (tensor libraries such as TorchRL stack them): ``state`` (16,) true state,
+``formation_error`` (3,) true ``(e_f, e_l, e_h)`` [m], ``thrust_command`` (4,) applied command [N],
+``fault_effectiveness`` / ``fault_bias`` [N] / ``fault_kind`` (integer codes into ``swarm_env.FAULT_KINDS``) /
+``fault_onset_s`` (4,) the ground truth of each motor's fault, ``status`` (int, index into
+``swarm_env.STATUS_NAMES``), ``time_s``, ``mocap_age_s``, ``battery_voltage`` (with a battery), and in freeze mode
+``frozen`` and ``time_limit``. ``swarm_env.readable_info(info)`` gives the names.
 
 ## Arguments
 
-``swarm_env.parallel_env(scenario="random_faults", render_mode=None, **overrides)``: ``overrides`` are
-fields of :class:`~swarm_env.scenarios.ScenarioConfig`; ``swarm_env.scenarios()`` lists the scenarios.
+``swarm_env.parallel_env(scenario="random_faults", render_mode=None, *, base_policy=None, crashed="remove",
+**overrides)``: ``overrides`` are fields of :class:`~swarm_env.scenarios.ScenarioConfig`;
+``swarm_env.scenarios()`` lists the scenarios. An unknown keyword raises
+:class:`~swarm_env.errors.UnknownConfigKeyError`, a ``ConfigError`` and a ``TypeError`` ("unexpected keyword
+argument ...") listing the valid keys.
 
 ## Version history
 
-* v0: initial release.
+* v0: initial release; flat numeric infos, ``crashed="freeze"``, finished agents' actions ignored.
 """
 
 from __future__ import annotations
@@ -138,6 +159,22 @@ OBS_LAYOUT: dict[str, slice] = {
 
 OBS_DIM = len(_BASE_NAMES)
 _TRAIL = 1500  # rendered trail length [control steps]
+CRASHED_MODES = ("remove", "freeze")
+"""``parallel_env(..., crashed=...)``: what a crashed follower does while its swarm-mates fly on."""
+
+
+def readable_info(info: dict) -> dict:
+    """A human-readable copy of one agent's info dict: the integer codes as names (``status`` from
+    ``STATUS_NAMES``, ``fault_kind`` from ``FAULT_KINDS``) and the fault fields grouped as ``info["fault"]``."""
+    out = {k: v for k, v in info.items() if not k.startswith("fault_")}
+    out["status"] = STATUS_NAMES[int(info["status"])]
+    out["fault"] = {
+        "effectiveness": info["fault_effectiveness"],
+        "bias": info["fault_bias"],
+        "kind": [FAULT_KINDS[int(c)] for c in info["fault_kind"]],
+        "onset_s": info["fault_onset_s"],
+    }
+    return out
 
 
 def check_seed(seed, where: str) -> int | None:
@@ -326,9 +363,16 @@ class SwarmParallelEnv(ParallelEnv):
         "is_parallelizable": True,
     }
 
-    def __init__(self, config: ScenarioConfig, render_mode: str | None = None, base_policy=None) -> None:
+    def __init__(self, config: ScenarioConfig, render_mode: str | None = None, base_policy=None,
+                 crashed: str = "remove") -> None:  # fmt: skip
         if not isinstance(config, ScenarioConfig):
             raise ConfigError(f"config must be a ScenarioConfig, got {type(config).__name__}")
+        if crashed not in CRASHED_MODES:
+            raise ConfigError(
+                f"crashed={crashed!r} is not a mode; use 'remove' (a crashed follower leaves env.agents, the default) "
+                f"or 'freeze' (it stays, frozen, until the episode ends: a constant agent set)"
+            )
+        self.crashed = crashed
         if config.action_mode == "residual" and base_policy is None:
             raise ConfigError(
                 "action_mode='residual' corrects a base policy's command, and the env was given none: use "
@@ -352,6 +396,7 @@ class SwarmParallelEnv(ParallelEnv):
         self.possible_agents = [f"uav_{i}" for i in range(n)]
         self.agent_name_mapping = {a: i for i, a in enumerate(self.possible_agents)}
         self.agents: list[str] = []
+        self._frozen = np.zeros(n, dtype=bool)
         self.obs_dim = OBS_DIM + (8 if config.oracle_observations else 0)
         self.obs_names = obs_names(config.oracle_observations)
         # one space object per agent, returned as is (PettingZoo checks identity; seeding is per agent)
@@ -414,11 +459,12 @@ class SwarmParallelEnv(ParallelEnv):
                 self.action_space(agent).seed(seed + i)
                 self.observation_space(agent).seed(seed + i)
         self.agents = list(self.possible_agents)
+        self._frozen = np.zeros(self.num_followers, dtype=bool)
         self._has_reset = True
         self._t = 0
         fault = self.sim.fault_state()
         self.task.reset(fault=fault)
-        self._kinds = [[FAULT_KINDS[c] for c in row] for row in fault["kind"][0]]
+        self._kinds = fault["kind"][0].astype(np.int64)
         self._onsets = fault["onset_s"][0]
         if self.config.action_mode == "residual":
             self._reset_residual(seed)
@@ -440,16 +486,27 @@ class SwarmParallelEnv(ParallelEnv):
         task = self.task
         task.step(cmd[None])
         self._t += 1
+        rew, term, trunc = task.rew[0], task.terminated[0], task.truncated[0]
+        rewards, terms, truncs = {}, {}, {}
+        if self.crashed == "freeze":
+            was_frozen = self._frozen.copy()
+            self._frozen |= term
+            over = bool(self._t >= task.episode_steps or self._frozen.all())
+            for agent in self.agents:
+                i = self.agent_name_mapping[agent]
+                rewards[agent] = 0.0 if was_frozen[i] else float(rew[i])  # the crash penalty once, then 0
+                # the team's episode ends on one step for every agent; SuperSuit 3.11 ends an episode only when
+                # terminations AND truncations are set for every agent (docs/integrations.md)
+                terms[agent] = truncs[agent] = over
+        else:
+            for agent in self.agents:
+                i = self.agent_name_mapping[agent]
+                rewards[agent] = float(rew[i])
+                terms[agent] = bool(term[i])
+                truncs[agent] = bool(trunc[i])
         fault = self.sim.fault_state()
         obs = self._observations(fault)
         infos = self._infos(fault)
-        rew, term, trunc = task.rew[0], task.terminated[0], task.truncated[0]
-        rewards, terms, truncs = {}, {}, {}
-        for agent in self.agents:
-            i = self.agent_name_mapping[agent]
-            rewards[agent] = float(rew[i])
-            terms[agent] = bool(term[i])
-            truncs[agent] = bool(trunc[i])
         self.agents = [a for a in self.agents if not (terms[a] or truncs[a])]
         if self.render_mode is not None:
             self._record_trails()
@@ -464,19 +521,15 @@ class SwarmParallelEnv(ParallelEnv):
                 f"actions must be a dict {{agent: action}} for the live agents {self.agents}, got "
                 f"{type(actions).__name__}"
             )
-        if len(actions) != len(self.agents) or any(a not in actions for a in self.agents):
-            missing = [a for a in self.agents if a not in actions]
-            extra = [a for a in actions if a not in self.agents]
-            parts = []
-            if missing:
-                parts.append(f"missing actions for live agent(s) {missing}")
-            for a in extra:
-                if a in self.agent_name_mapping:
-                    parts.append(f"agent {a!r} has already terminated or been truncated and must not act")
-                else:
-                    parts.append(f"unknown agent {a!r}")
-            raise ActionError("; ".join(parts) + f"; pass exactly one action per agent in env.agents = {self.agents}")
-        live = self.agents
+        # actions for agents that finished on an earlier step (or are frozen) are ignored, as PettingZoo's own
+        # aec_to_parallel does; names that were never agents are an error
+        unknown = [a for a in actions if a not in self.agent_name_mapping]
+        live = [a for a in self.agents if not self._frozen[self.agent_name_mapping[a]]]
+        missing = [a for a in live if a not in actions]
+        if unknown or missing:
+            parts = [f"missing actions for live agent(s) {missing}"] if missing else []
+            parts += [f"unknown agent {a!r} (the agents are {self.possible_agents})" for a in unknown]
+            raise ActionError("; ".join(parts) + f"; pass exactly one action per agent in env.agents = {live}")
         raw = np.empty((len(live), 4))
         for k, agent in enumerate(live):
             arr = np.asarray(actions[agent])
@@ -509,7 +562,11 @@ class SwarmParallelEnv(ParallelEnv):
 
     def _observations(self, fault: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         o = self.task.obs[0]
-        return {a: o[self.agent_name_mapping[a]].copy() for a in self.agents}
+        out = {}
+        for a in self.agents:
+            i = self.agent_name_mapping[a]
+            out[a] = np.zeros(self.obs_dim, np.float32) if self._frozen[i] else o[i].copy()
+        return out
 
     def _infos(self, fault: dict[str, np.ndarray]) -> dict[str, dict]:
         t = float(self.sim.time[0])
@@ -518,24 +575,27 @@ class SwarmParallelEnv(ParallelEnv):
         infos = {}
         mocap_age = self.sim.mocap_age[0]
         voltage = self.sim.battery_voltage[0] if self.config.battery is not None else None
+        freeze = self.crashed == "freeze"
         for agent in self.agents:
             i = self.agent_name_mapping[agent]
-            infos[agent] = {
-                "fault": {
-                    "effectiveness": lam[i].copy(),
-                    "bias": bias[i].copy(),
-                    "kind": list(self._kinds[i]),
-                    "onset_s": self._onsets[i].copy(),
-                },
+            info = {
                 "state": state[i].copy(),
                 "formation_error": ferr[i].copy(),
                 "thrust_command": self.task.cmd[0, i].copy(),
-                "status": STATUS_NAMES[status[i]],
+                "fault_effectiveness": lam[i].copy(),
+                "fault_bias": bias[i].copy(),
+                "fault_kind": self._kinds[i].copy(),
+                "fault_onset_s": self._onsets[i].copy(),
+                "status": int(status[i]),
                 "time_s": t,
                 "mocap_age_s": float(mocap_age[i]),
             }
             if voltage is not None:
-                infos[agent]["battery_voltage"] = float(voltage[i])
+                info["battery_voltage"] = float(voltage[i])
+            if freeze:
+                info["frozen"] = bool(self._frozen[i])
+                info["time_limit"] = bool(self._t >= self.task.episode_steps)
+            infos[agent] = info
         return infos
 
     def state(self) -> np.ndarray:
@@ -563,7 +623,8 @@ class SwarmParallelEnv(ParallelEnv):
         base = np.full((self.num_followers, 4), self._hover)
         policy = self._residual
         if hasattr(policy, "act_array"):
-            idx = np.array([self.agent_name_mapping[a] for a in self.agents], dtype=np.int64)
+            idx = np.array([i for i in (self.agent_name_mapping[a] for a in self.agents) if not self._frozen[i]],
+                           dtype=np.int64)  # fmt: skip
             truth = None
             if getattr(policy, "privileged", False):
                 f = self.sim.fault_state()
@@ -571,7 +632,7 @@ class SwarmParallelEnv(ParallelEnv):
             act = np.asarray(policy.act_array(self.task.obs[0, idx], slots=idx, truth=truth), dtype=np.float64)
             base[idx] = (np.clip(act, -1.0, 1.0) + 1.0) * (0.5 * self._fmax)
             return base
-        obs = {a: self.task.obs[0, self.agent_name_mapping[a]] for a in self.agents}
+        obs = {a: self.task.obs[0, i] for a in self.agents if not self._frozen[i := self.agent_name_mapping[a]]}
         for a, v in policy.act(obs).items():
             base[self.agent_name_mapping[a]] = (np.clip(np.asarray(v, dtype=np.float64), -1.0, 1.0) + 1.0) * (
                 0.5 * self._fmax
@@ -630,7 +691,7 @@ class SwarmParallelEnv(ParallelEnv):
 
 
 def parallel_env(scenario: str | ScenarioConfig = "random_faults", render_mode: str | None = None, *,
-                 base_policy=None, **overrides):  # fmt: skip
+                 base_policy=None, crashed: str = "remove", **overrides):  # fmt: skip
     """The environment as a PettingZoo ParallelEnv.
 
     Args:
@@ -639,20 +700,25 @@ def parallel_env(scenario: str | ScenarioConfig = "random_faults", render_mode: 
         base_policy: with ``action_mode="residual"``, the policy whose command the action corrects: an object
             with ``reset(seed=...)`` and ``act(obs) -> {agent: action}``, or a factory ``policy(env)``.
             ``agents.residual_env(scenario, base="smo_ftc")`` composes one in a line.
+        crashed: ``"remove"`` (default): a crashed follower leaves ``env.agents``; ``"freeze"``: it stays until the
+            episode ends (a constant agent set, for SuperSuit and other libraries that need one; see the
+            module docstring).
         **overrides: fields of :class:`ScenarioConfig` to replace (unknown keys raise
             :class:`~swarm_env.errors.UnknownConfigKeyError` listing the valid keys).
     """
-    return SwarmParallelEnv(make_scenario(scenario, **overrides), render_mode=render_mode, base_policy=base_policy)
+    return SwarmParallelEnv(make_scenario(scenario, **overrides), render_mode=render_mode, base_policy=base_policy,
+                            crashed=crashed)  # fmt: skip
 
 
 def raw_env(scenario: str | ScenarioConfig = "random_faults", render_mode: str | None = None, *, base_policy=None,
-            **overrides):  # fmt: skip
+            crashed: str = "remove", **overrides):  # fmt: skip
     """The environment as an AEC env (PettingZoo's parallel-to-AEC conversion, no wrappers)."""
     return parallel_to_aec_wrapper(parallel_env(scenario, render_mode=render_mode, base_policy=base_policy,
-                                                **overrides))  # fmt: skip
+                                                crashed=crashed, **overrides))  # fmt: skip
 
 
 def env(scenario: str | ScenarioConfig = "random_faults", render_mode: str | None = None, *, base_policy=None,
-        **overrides):  # fmt: skip
+        crashed: str = "remove", **overrides):  # fmt: skip
     """The environment as an AEC env with PettingZoo's order-enforcing wrapper."""
-    return OrderEnforcingWrapper(raw_env(scenario, render_mode=render_mode, base_policy=base_policy, **overrides))
+    return OrderEnforcingWrapper(raw_env(scenario, render_mode=render_mode, base_policy=base_policy, crashed=crashed,
+                                         **overrides))  # fmt: skip

@@ -16,8 +16,12 @@ class ConfigError(SwarmEnvError, ValueError):
     """A configuration value is invalid (wrong range, inconsistent with another field)."""
 
 
-class UnknownConfigKeyError(SwarmEnvError, TypeError):
-    """An override names a field the config does not have. The message lists the valid keys."""
+class UnknownConfigKeyError(ConfigError, TypeError):
+    """An override names a field the config does not have. The message lists the valid keys.
+
+    Also a ``TypeError`` whose message reads "unexpected keyword argument", as Python's own for a bad keyword:
+    tools that retry a constructor without an optional argument on exactly that error (TorchRL's ``GymEnv``
+    passes ``frameskip`` first) work unchanged."""
 
 
 class ActionError(SwarmEnvError, ValueError):
@@ -44,6 +48,7 @@ class DesignError(SwarmEnvError, ValueError):
 def unknown_keys_message(kind: str, unknown: list[str] | set[str], valid: list[str] | tuple[str, ...]) -> str:
     unknown = sorted(unknown)
     return (
-        f"unknown {kind} key(s) {unknown}; valid keys are: {', '.join(sorted(valid))}. "
+        f"unexpected keyword argument(s) {', '.join(map(repr, unknown))}: unknown {kind} key(s) {unknown}; valid "
+        f"keys are: {', '.join(sorted(valid))}. "
         f"Check the spelling, or see the config dataclass docstring for each field."
     )

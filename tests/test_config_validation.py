@@ -168,7 +168,7 @@ def _assert_finite(where, obs, rewards, infos):
     def walk(path, value):
         if isinstance(value, dict):
             for k, v in value.items():
-                if k != "onset_s":  # documented: inf for a healthy motor (it never fails)
+                if k != "fault_onset_s":  # documented: inf for a healthy motor (it never fails)
                     walk(f"{path}.{k}", v)
         elif isinstance(value, (float, int, np.ndarray, np.number)) and not isinstance(value, bool):
             arr = np.asarray(value)
@@ -317,7 +317,8 @@ def test_wrong_types_give_config_errors_not_builtin_errors():
         QuadParams(inertia=(0.03, 0.03))
     with pytest.raises(ConfigError, match=r"ScenarioConfig.leader must be a LeaderRoute \(or a dict of its fields\)"):
         swarm_env.parallel_env("random_faults", leader="paper")
-    with pytest.raises(UnknownConfigKeyError, match=r"ScenarioConfig.leader: unknown LeaderRoute key\(s\) \['sped'\]"):
+    with pytest.raises(UnknownConfigKeyError,
+                       match=r"ScenarioConfig.leader: unexpected keyword argument.s. 'sped': unknown LeaderRoute key"):
         swarm_env.parallel_env("random_faults", leader={"sped": 0.2})
     with pytest.raises(ConfigError, match=r"faults: a FaultSpec needs the field\(s\) \['onset_s'\]"):
         swarm_env.parallel_env("random_faults", faults=[{"vehicle": 0, "motor": "rear", "kind": "float"}])

@@ -17,7 +17,9 @@ from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import swarm_env
 from swarm_env import (
+    FAULT_KINDS,
     OBS_LAYOUT,
+    STATUS_NAMES,
     ActionError,
     ConfigError,
     EpisodeEndedError,
@@ -152,7 +154,7 @@ def test_determinism_over_1000_steps_including_infos_and_faults():
         for a in o1:
             np.testing.assert_array_equal(o1[a], o2[a])
             assert gymnasium.utils.env_checker.data_equivalence(i1[a], i2[a], exact=True)
-            kinds_seen.update(k for k in i1[a]["fault"]["kind"] if k != "none")
+            kinds_seen.update(int(k) for k in i1[a]["fault_kind"] if k != 0)
         act = pid.act({a: o1[a] for a in e1.agents})
         act = {a: np.clip(v + 0.05 * rng.standard_normal(4), -1, 1).astype(np.float32) for a, v in act.items()}
         o1, r1, t1, tr1, i1 = e1.step(act)
@@ -164,7 +166,7 @@ def test_determinism_over_1000_steps_including_infos_and_faults():
     # and a different seed gives a different episode
     _, i3 = e1.reset(seed=124)
     _, i4 = e2.reset(seed=123)
-    assert any(not np.array_equal(i3[a]["fault"]["onset_s"], i4[a]["fault"]["onset_s"]) for a in i3)
+    assert any(not np.array_equal(i3[a]["fault_onset_s"], i4[a]["fault_onset_s"]) for a in i3)
 
 
 def test_fresh_arrays_every_step_and_pickling():
@@ -207,15 +209,20 @@ def test_info_reports_the_true_fault():
         "paper_single_fault", faults=(FaultSpec(0, "rear", "loss_of_effectiveness", 0.1, 0.9),)
     )
     _, infos = env.reset(seed=0)
-    f = infos["uav_0"]["fault"]
-    assert f["kind"] == ["loss_of_effectiveness", "none", "none", "none"]
-    assert f["onset_s"][0] == 0.1 and np.isinf(f["onset_s"][1:]).all()
-    np.testing.assert_array_equal(f["effectiveness"], 1.0)
+    info = infos["uav_0"]
+    assert info["fault_kind"].tolist() == [FAULT_KINDS.index("loss_of_effectiveness"), 0, 0, 0]
+    assert info["fault_onset_s"][0] == 0.1 and np.isinf(info["fault_onset_s"][1:]).all()
+    np.testing.assert_array_equal(info["fault_effectiveness"], 1.0)
     for _ in range(5):
         _, _, _, _, infos = env.step(hover(env))
-    np.testing.assert_allclose(infos["uav_0"]["fault"]["effectiveness"], [0.9, 1, 1, 1])
-    assert infos["uav_1"]["fault"]["kind"] == ["none"] * 4
+    np.testing.assert_allclose(infos["uav_0"]["fault_effectiveness"], [0.9, 1, 1, 1])
+    assert infos["uav_1"]["fault_kind"].tolist() == [0] * 4
     assert infos["uav_0"]["time_s"] == pytest.approx(0.1)
+    # flat and numeric (tensor libraries stack them), with the names a call away
+    for value in infos["uav_0"].values():
+        assert isinstance(value, (int, float, np.ndarray)) and np.asarray(value).dtype.kind in "biuf"
+    readable = swarm_env.readable_info(infos["uav_0"])
+    assert readable["status"] == "ok" and readable["fault"]["kind"] == ["loss_of_effectiveness", "none", "none", "none"]
 
 
 def test_action_mapping_and_clipping():
@@ -273,11 +280,14 @@ def test_crash_terminates_the_agent_and_the_episode_then_ends():
     while "uav_0" in env.agents:
         _, r, term, trunc, infos = env.step({"uav_0": off, "uav_1": hover(env)["uav_1"]})
         rewards.append(r["uav_0"])
-    assert term["uav_0"] and not trunc["uav_0"] and infos["uav_0"]["status"] == "ground_impact"
+    assert term["uav_0"] and not trunc["uav_0"] and STATUS_NAMES[infos["uav_0"]["status"]] == "ground_impact"
     assert rewards[-1] == -env.config.reward_weights.crash and env.agents == ["uav_1"]
     assert all(0.0 < r <= 1.0 for r in rewards[:-1])  # every step in the air earns, the crash costs
-    with pytest.raises(ActionError, match=r"agent 'uav_0' has already terminated"):
-        env.step({"uav_0": off, "uav_1": hover(env)["uav_1"]})
+    # a finished agent's action is ignored (PettingZoo's aec_to_parallel does the same); a stranger's is an error
+    _, r, _, _, _ = env.step({"uav_0": off, "uav_1": hover(env)["uav_1"]})
+    assert list(r) == ["uav_1"]
+    with pytest.raises(ActionError, match=r"unknown agent 'uav_7'"):
+        env.step({"uav_7": off, "uav_1": hover(env)["uav_1"]})
     steps = 0
     while env.agents:
         _, _, term, trunc, _ = env.step(hover(env))

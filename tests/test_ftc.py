@@ -202,7 +202,7 @@ def test_paper_single_fault_estimate_isolation_height_and_formation():
     det = np.array([row["uav_0"]["diag"]["fault_detected"] for row in log])
     eh = np.array([row["uav_0"]["info"]["formation_error"][2] for row in log])
     ef = np.array([np.hypot(*row["uav_0"]["info"]["formation_error"][:2]) for row in log])
-    assert len(t) == 4500 and all(log[-1][a]["info"]["status"] == "ok" for a in ("uav_0", "uav_1"))
+    assert len(t) == 4500 and all(log[-1][a]["info"]["status"] == 0 for a in ("uav_0", "uav_1"))
     assert np.abs(lam[t >= 37.0, 0] - 0.9).max() < 0.03  # within 0.03 of 0.9 by 2 s after onset
     assert np.abs(lam[t >= 1.0, 1:] - 1.0).max() < 0.03  # healthy motors stay within 0.03 of 1
     assert not det[t < 35.0].any() and det[t >= 36.0, 0].all() and not det[:, 1:].any()  # isolated, no false alarm
@@ -220,7 +220,7 @@ def test_paper_dual_fault_both_faults_estimated_and_isolated():
     assert np.abs(lam[t >= 1.0][:, [1, 2]] - 1.0).max() < 0.03
     assert det[t >= 36.0, 0].all() and det[t >= 50.0, 3].all()
     assert not det[t < 49.0, 3].any() and not det[:, 1].any() and not det[:, 2].any()
-    assert all(log[-1][a]["info"]["status"] == "ok" for a in ("uav_0", "uav_1"))
+    assert all(log[-1][a]["info"]["status"] == 0 for a in ("uav_0", "uav_1"))
 
 
 def _post_fault_errors(policy: str, seed: int):
@@ -239,7 +239,7 @@ def test_smo_ftc_beats_the_uncompensated_cascade_and_survives_40_percent_loss():
     for seed in (0, 1):
         f_smo, h_smo, status, steps = _post_fault_errors("smo_ftc", seed)
         f_nom, h_nom, _, _ = _post_fault_errors("nominal", seed)
-        assert status == "ok" and steps == 1250  # survives the 40 % loss to the end of the episode
+        assert status == 0 and steps == 1250  # survives the 40 % loss to the end of the episode
         assert f_smo < f_nom and h_smo < h_nom
         assert h_smo < 0.08
 
