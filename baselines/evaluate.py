@@ -129,9 +129,14 @@ def _init_worker(threads: int) -> None:
         pass
 
 
-def run_jobs(jobs: list[Job], workers: int = 1, progress_bar: bool = True) -> list[dict]:
-    """Run ``jobs`` here (``workers=1``) or over ``workers`` spawned processes; results in job order."""
+def run_jobs(jobs: list[Job], workers: int = 1, progress_bar: bool = True, engine: str = "process",
+             address: str | None = None) -> list[dict]:  # fmt: skip
+    """Run ``jobs`` here (``workers=1``), over ``workers`` spawned processes, or (``engine="ray"``) as Ray tasks on
+    a local Ray or the cluster at ``address`` (``workers`` tasks at a time); results in job order."""
     from tqdm import tqdm
+
+    if engine == "ray":
+        return _run_ray(jobs, workers, progress_bar, address)
 
     total = sum(j.count for j in jobs)
     bar = tqdm(total=total, unit="episode", desc="evaluate", disable=not progress_bar, file=sys.stderr,
@@ -165,6 +170,45 @@ def run_jobs(jobs: list[Job], workers: int = 1, progress_bar: bool = True) -> li
     finally:
         bar.close()
     return out  # type: ignore[return-value]
+
+
+def _run_ray(jobs: list[Job], workers: int, progress_bar: bool, address: str | None) -> list[dict]:
+    """The jobs as Ray tasks (one CPU each, at most ``workers`` in flight); needs ``pip install -e ".[rllib]"``."""
+    import ray
+    from tqdm import tqdm
+
+    started = not ray.is_initialized()
+    if started:
+        if address:
+            ray.init(address=address)
+        else:
+            ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
+    try:
+        remote = ray.remote(num_cpus=1)(_ray_job)
+        jobs = [Job(**{**asdict(j), "threads": 1}) for j in jobs]
+        bar = tqdm(total=sum(j.count for j in jobs), unit="episode", desc="evaluate (ray)", disable=not progress_bar,
+                   file=sys.stderr)  # fmt: skip
+        out: list[dict | None] = [None] * len(jobs)
+        pending, queue = {}, list(enumerate(jobs))
+        while queue or pending:
+            while queue and len(pending) < workers:
+                i, job = queue.pop(0)
+                pending[remote.remote(job)] = i
+            done, _ = ray.wait(list(pending), num_returns=1)
+            for ref in done:
+                i = pending.pop(ref)
+                out[i] = ray.get(ref)
+                bar.update(jobs[i].count)
+        bar.close()
+        return out  # type: ignore[return-value]
+    finally:
+        if started:
+            ray.shutdown()
+
+
+def _ray_job(job: Job) -> dict:
+    _init_worker(1)
+    return run_job(job)
 
 
 def _episode_steps(scenario: str) -> int:
@@ -286,17 +330,18 @@ def metric_id(m: Metric) -> str:
 
 # ----------------------------------------------------------------------------------------------- the run
 def evaluate(policies, scenarios, episodes: int, seed: int, out: Path, workers: int = 1, chunk: int = 100,
-             figures: bool = True, progress_bar: bool = True, argv: list[str] | None = None) -> dict:  # fmt: skip
+             figures: bool = True, progress_bar: bool = True, argv: list[str] | None = None, engine: str = "process",
+             address: str | None = None) -> dict:  # fmt: skip
     """Run the benchmark and write its outputs into ``out`` (see the module docstring). Returns the summary."""
     from . import report
 
     t0 = time.perf_counter()
     jobs = plan(policies, scenarios, episodes, seed, chunk)
-    results = run_jobs(jobs, workers, progress_bar)
+    results = run_jobs(jobs, workers, progress_bar, engine=engine, address=address)
     wall = time.perf_counter() - t0
     table = summarize(results)
     meta = {"argv": argv, "policies": list(policies), "scenarios": list(scenarios), "episodes": episodes,
-            "seed": seed, "seeds": [seed, seed + episodes - 1], "workers": workers, "chunk": chunk,
+            "seed": seed, "seeds": [seed, seed + episodes - 1], "workers": workers, "chunk": chunk, "engine": engine,
             "wall_s": wall, "interval": f"95 % percentile bootstrap over episodes ({BOOTSTRAP_RESAMPLES} resamples)",
             "versions": _versions()}  # fmt: skip
     staging = out / f".staging-{os.getpid()}-{int(time.time() * 1e3)}"
@@ -363,7 +408,14 @@ def add_arguments(ap: argparse.ArgumentParser, policies=DEFAULT_POLICIES, scenar
     ap.add_argument("--episodes", type=positive_int, default=episodes, help="episodes per policy and scenario")
     ap.add_argument("--seed", type=nonnegative_int, default=0, help="episode k is seeded seed + k")
     ap.add_argument("--out", type=output_dir, default=out, help="output folder (created if missing)")
-    ap.add_argument("--workers", type=positive_int, default=1, help="processes (1: run here)")
+    ap.add_argument("--workers", type=positive_int, default=1, help="processes (1: run here), or Ray tasks in flight")
+    ap.add_argument(
+        "--engine",
+        choices=("process", "ray"),
+        default="process",
+        help="run the jobs in local processes, or as Ray tasks (pip install -e '.[rllib]')",
+    )
+    ap.add_argument("--address", default=None, help="with --engine ray: an existing Ray cluster (default: local)")
     ap.add_argument("--chunk", type=positive_int, default=100, help="episodes flown as one batch (one job)")
     ap.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     ap.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -375,6 +427,13 @@ def validate(ap: argparse.ArgumentParser, args) -> None:
     import agents
     import swarm_env
 
+    if args.engine == "ray":
+        try:
+            import ray  # noqa: F401
+        except ImportError:
+            ap.error("--engine ray needs Ray: pip install -e '.[rllib]'")
+    elif args.address:
+        ap.error("--address needs --engine ray")
     names = [policy_name(p) for p in args.policies]
     dup = sorted({n for n in names if names.count(n) > 1})
     if dup:
@@ -409,7 +468,8 @@ def main(argv: list[str] | None = None) -> dict:
     validate(ap, args)
     table = evaluate(args.policies, args.scenarios, args.episodes, args.seed, args.out, args.workers, args.chunk,
                      figures=not args.no_figures, progress_bar=not args.no_progress,
-                     argv=sys.argv[1:] if argv is None else list(argv))  # fmt: skip
+                     argv=sys.argv[1:] if argv is None else list(argv), engine=args.engine,
+                     address=args.address)  # fmt: skip
     print((args.out / "summary.md").read_text())
     print(f"wrote {args.out}/summary.md, summary.csv, episodes/, figures/, run.json")
     return table

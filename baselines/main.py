@@ -55,7 +55,8 @@ def main(argv: list[str] | None = None) -> dict:
     ev.validate(ap, args)
     table = ev.evaluate(args.policies, args.scenarios, args.episodes, args.seed, args.out, args.workers, args.chunk,
                         figures=not args.no_figures, progress_bar=not args.no_progress,
-                        argv=sys.argv[1:] if argv is None else list(argv))  # fmt: skip
+                        argv=sys.argv[1:] if argv is None else list(argv), engine=args.engine,
+                        address=args.address)  # fmt: skip
     print((args.out / "summary.md").read_text())
     print(PAPER_CLAIMS)
     for line in paper_comparison(table):

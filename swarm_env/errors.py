@@ -47,8 +47,9 @@ class DesignError(SwarmEnvError, ValueError):
 
 def unknown_keys_message(kind: str, unknown: list[str] | set[str], valid: list[str] | tuple[str, ...]) -> str:
     unknown = sorted(unknown)
+    # Python's own wording, one per key ("unexpected keyword argument 'x'"): tools match on it
+    python_words = "; ".join(f"unexpected keyword argument {k!r}" for k in unknown)
     return (
-        f"unexpected keyword argument(s) {', '.join(map(repr, unknown))}: unknown {kind} key(s) {unknown}; valid "
-        f"keys are: {', '.join(sorted(valid))}. "
+        f"{python_words}: unknown {kind} key(s) {unknown}; valid keys are: {', '.join(sorted(valid))}. "
         f"Check the spelling, or see the config dataclass docstring for each field."
     )

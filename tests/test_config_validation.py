@@ -317,8 +317,10 @@ def test_wrong_types_give_config_errors_not_builtin_errors():
         QuadParams(inertia=(0.03, 0.03))
     with pytest.raises(ConfigError, match=r"ScenarioConfig.leader must be a LeaderRoute \(or a dict of its fields\)"):
         swarm_env.parallel_env("random_faults", leader="paper")
-    with pytest.raises(UnknownConfigKeyError,
-                       match=r"ScenarioConfig.leader: unexpected keyword argument.s. 'sped': unknown LeaderRoute key"):
+    with pytest.raises(
+        UnknownConfigKeyError,
+        match=r"ScenarioConfig.leader: unexpected keyword argument 'sped': unknown LeaderRoute key",
+    ):
         swarm_env.parallel_env("random_faults", leader={"sped": 0.2})
     with pytest.raises(ConfigError, match=r"faults: a FaultSpec needs the field\(s\) \['onset_s'\]"):
         swarm_env.parallel_env("random_faults", faults=[{"vehicle": 0, "motor": "rear", "kind": "float"}])
