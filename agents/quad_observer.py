@@ -113,23 +113,51 @@ class ObserverGains:
         rho: switching gain per block (position, velocity, attitude, rate) in the block's units per s
             (Eq. 39 bound: the velocity and rate blocks cover the largest thrust fault).
         lpf_tau: time constant of the equivalent-injection low-pass filter [s].
-        detect_threshold: ``|lambda_hat - 1|`` above which a motor is flagged faulty.
-        detect_hold_s: how long the threshold must be exceeded before the flag is raised (and cleared).
+        detect_threshold: the differential relative thrust error ``|d_i|`` (after the take-off trim) above which
+            a motor is flagged faulty: the noise and unmodelled-dynamics margin.
+        detect_hold_s: the CUSUM's alarm level ``h`` [s]: a motor is flagged once the integral of its excess
+            ``|d_i| - threshold`` reaches ``h`` (a 10 % loss against the 5 % threshold: 0.1 s), and cleared when
+            the sum has decayed to 0 (Page's test on the excess; the sum is capped at ``2 h``).
+        inertia_uncertainty: the stated bound ``eps_J`` on the relative error of each principal moment of inertia;
+            the threshold grows by what it can explain: ``|M^+| (eps_J / (1 - eps_J)) |J omega_dot|`` per motor,
+            low-pass filtered like the residual, relative to the motor's thrust.
+        gain_uncertainty: the stated bound on each motor's relative thrust-gain error: added to the threshold
+            until the take-off trim has measured it (``calibration_s``).
+        common_tau: time constant [s] of the common-mode reference ``c`` (mass and collective thrust-gain
+            mismatch, battery sag, vertical drag), frozen while any motor is flagged or pending.
+        calibration_s: the window ``[t1, t2)`` [s] after the observer's first step over which each motor's
+            differential offset (its thrust-gain error, up to ``gain_uncertainty``) is averaged, then removed
+            (a take-off trim); until ``t2`` the threshold is raised by ``gain_uncertainty`` instead. A fault
+            already present in the window is partly taken for an offset (no scenario has one before 5 s).
+
+    Detection (``docs/observer.md``): the relative thrust errors ``r_i = f_hat_i / F_i`` of the four motors are
+    split into a common mode (a heavier vehicle or weaker battery scales every thrust alike) and a differential
+    part ``d_i = (1 + r_i) / (1 + c) - 1``; ``c`` is the median of the ``r_i`` (robust to one faulty motor) while
+    no motor is flagged or pending, else its slow average ``c`` before the alarm (so two faulty motors do not shift
+    it). After the take-off trim removes each motor's constant offset, a motor is flagged when the CUSUM of
+    ``|d_i|`` over ``detect_threshold`` plus the inertia term reaches ``detect_hold_s``.
     """
 
     a: float = 10.0
     k_switch: float = 40.0
     rho: tuple[float, float, float, float] = (0.5, 10.0, 0.5, 60.0)
-    lpf_tau: float = 0.25
+    lpf_tau: float = 0.12
     detect_threshold: float = 0.03
-    detect_hold_s: float = 0.3
+    detect_hold_s: float = 0.005
+    inertia_uncertainty: float = 0.2
+    gain_uncertainty: float = 0.03
+    common_tau: float = 1.0
+    calibration_s: tuple[float, float] = (1.0, 4.0)
 
 
 @nb.njit(cache=True)
 def _observer_kernel(idx, Y, U, full, started, F, y_prev, y_hat, e_prev, v_prev, u_eq, f_hat, phi_hat, F_bar, over,
-                     detected, model, JM, Gl, Inj, rho, delta, alpha, decay, avg, dt, thr, hold, fmin, lam_out,
-                     bias_out, det_out):  # fmt: skip
+                     detected, common, thr_dyn, age, offset, model, JM, Gl, Inj, rho, delta, alpha, decay, avg, dt, thr,
+                     hold, fmin, eps_j, Mtau, beta, k_cal0, k_cal1, thr_cal, lam_out, bias_out, det_out):  # fmt: skip
     m, g, J, Jinv, mix, kd, kw = model
+    rel = np.empty(4)
+    srt = np.empty(4)
+    tau_unc = np.empty(3)
     rates = np.empty(12)
     R = np.empty((3, 3))
     G6 = np.zeros((6, 6))
@@ -158,6 +186,13 @@ def _observer_kernel(idx, Y, U, full, started, F, y_prev, y_hat, e_prev, v_prev,
             rb_rates_one(y_hat[k], Fb, m, g, J, Jinv, mix, kd, kw, rates, R)
         else:
             rb_rates_one(y_prev[k], Fb, m, g, J, Jinv, mix, kd, kw, rates, R)
+        # the torque the inertia uncertainty can explain: eps_J / (1 - eps_J) |J omega_dot| per axis, at the
+        # model's angular acceleration over the interval
+        # (the inertia error is a constant factor, so the low-pass filter acts on the signed torque: the bound is
+        # eps_J |LPF(J omega_dot)| per axis, not the much larger LPF(|J omega_dot|) of a noisy command)
+        for i in range(3):
+            thr_dyn[k, i] += alpha * (J[i, 0] * rates[9] + J[i, 1] * rates[10] + J[i, 2] * rates[11] - thr_dyn[k, i])
+            tau_unc[i] = eps_j * abs(thr_dyn[k, i])
         if started[k]:
             for i in range(12):
                 acc = rates[i] + v_prev[k, i]
@@ -205,27 +240,53 @@ def _observer_kernel(idx, Y, U, full, started, F, y_prev, y_hat, e_prev, v_prev,
             b6[3 + i] = u_eq[k, 9 + i]
         w = np.linalg.solve(G6, b6)
         phi_hat[k, 0], phi_hat[k, 1] = w[0], w[1]
+        alarm = False
         for c in range(4):
             f_hat[k, c] = w[2 + c]
-            lam = 1.0 + w[2 + c] / max(Fb[c], fmin)
+            rel[c] = w[2 + c] / max(Fb[c], fmin)
+            srt[c] = rel[c]
+            alarm = alarm or over[k, c] > 0.0 or detected[k, c]
+        srt.sort()
+        med = 0.5 * (srt[1] + srt[2])  # the median of four: robust to one faulty motor
+        if math.isnan(common[k]):
+            common[k] = med
+        if alarm:
+            base = common[k]  # frozen at its value before the alarm
+        else:
+            common[k] += beta * (med - common[k])
+            base = med
+        for c in range(4):
+            unc = 0.0
+            for i in range(3):
+                unc += abs(Mtau[c, i]) * tau_unc[i]
+            unc /= max(Fb[c], fmin)
+            lam = (1.0 + rel[c]) / (1.0 + base)  # the motor's own effectiveness, without the common mode
+            a_k = age[k]
+            extra = 0.0
+            if a_k < k_cal1:  # take-off trim: average the motor's offset, detect with a wider threshold meanwhile
+                if a_k >= k_cal0:
+                    offset[k, c] += (lam - 1.0) / (k_cal1 - k_cal0)
+                extra = thr_cal
+            else:
+                lam /= 1.0 + offset[k, c]
             lam_out[j, c] = lam
             bias_out[j, c] = w[2 + c]
-            # detection and isolation with a held threshold
-            if abs(lam - 1.0) > thr:
-                over[k, c] = min(over[k, c] + dt, hold)
-            else:
-                over[k, c] = max(over[k, c] - dt, 0.0)
+            # detection and isolation: a CUSUM of the excess over the threshold (Page's test), raised at ``hold``
+            # (relative thrust x seconds), cleared when the sum is back at 0
+            over[k, c] = min(max(over[k, c] + dt * (abs(lam - 1.0) - thr - extra - unc), 0.0), 2.0 * hold)
             if over[k, c] >= hold:
                 detected[k, c] = True
             elif over[k, c] <= 0.0:
                 detected[k, c] = False
             det_out[j, c] = detected[k, c]
+        age[k] += 1
 
 
 class QuadReducedOrderSMO:
     """Reduced-order SMO fault observer (batched over agents); see the module docstring."""
 
-    slot_state = ("started", "F", "F_bar", "y_prev", "y_hat", "e", "v", "u_eq", "f_hat", "phi_hat", "over", "detected")
+    slot_state = ("started", "F", "F_bar", "y_prev", "y_hat", "e", "v", "u_eq", "f_hat", "phi_hat", "over", "detected",
+                  "common", "thr_dyn", "age", "offset")
 
     order = "reduced"
     full = False
@@ -246,6 +307,10 @@ class QuadReducedOrderSMO:
         self._alpha = dt / (g.lpf_tau + dt)
         self._model = _model_arrays(params)
         self._JM = np.linalg.solve(params.inertia_matrix(), params.mixer()[1:])
+        self._Mtau = np.ascontiguousarray(params.mixer_inverse()[:, 1:])  # torques -> motor thrusts (4, 3)
+        self._beta = dt / (g.common_tau + dt)
+        self._eps_j = g.inertia_uncertainty / (1.0 - g.inertia_uncertainty)
+        self._k_cal = tuple(int(round(t / dt)) for t in g.calibration_s)
         self._Gl, self._Inj = self._linear_terms()
         if not self.correct:
             self._Inj = np.zeros((12, 12))
@@ -270,6 +335,10 @@ class QuadReducedOrderSMO:
         self.phi_hat = np.zeros((n, 2))
         self.over = np.zeros((n, 4))
         self.detected = np.zeros((n, 4), dtype=np.bool_)
+        self.common = np.full(n, np.nan)  # set from the first reconstruction
+        self.thr_dyn = np.zeros((n, 3))  # low-passed J omega_dot of the model [N m]
+        self.age = np.zeros(n, dtype=np.int64)  # observer steps since the slot's start
+        self.offset = np.zeros((n, 4))  # each motor's take-off trim (relative)
 
     def update(self, idx, y, u_applied):
         """Process the measurements ``y`` (k, 12) of agents ``idx`` taken after the commands ``u_applied``
@@ -285,9 +354,11 @@ class QuadReducedOrderSMO:
         fmin = 0.05 * self.params.max_thrust
         _observer_kernel(idx, np.ascontiguousarray(y, dtype=float), np.ascontiguousarray(u_applied, dtype=float),
                          self.full, self.started, self.F, self.y_prev, self.y_hat, self.e, self.v, self.u_eq,
-                         self.f_hat, self.phi_hat, self.F_bar, self.over, self.detected, self._model, self._JM,
-                         self._Gl, self._Inj, self._rho, self._delta, self._alpha, self._decay, self._avg, self.dt,
-                         g.detect_threshold, g.detect_hold_s, fmin, lam, bias, det)  # fmt: skip
+                         self.f_hat, self.phi_hat, self.F_bar, self.over, self.detected, self.common, self.thr_dyn,
+                         self.age, self.offset, self._model, self._JM, self._Gl, self._Inj, self._rho, self._delta,
+                         self._alpha, self._decay, self._avg, self.dt, g.detect_threshold, g.detect_hold_s, fmin,
+                         self._eps_j, self._Mtau, self._beta, self._k_cal[0], self._k_cal[1], g.gain_uncertainty, lam,
+                         bias, det)  # fmt: skip
         return lam, bias, det
 
 

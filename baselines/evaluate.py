@@ -147,8 +147,8 @@ def run_jobs(jobs: list[Job], workers: int = 1, progress_bar: bool = True, engin
             for i, job in enumerate(jobs):
                 done = [0]
 
-                def progress(k, job=job, done=done, steps=None):
-                    frac = min(1.0, k / _episode_steps(job.scenario))
+                def progress(k, job=job, done=done, steps=_episode_steps(job.scenario)):
+                    frac = min(1.0, k / steps)
                     bar.update(job.count * frac - done[0])
                     done[0] = job.count * frac
 
