@@ -117,7 +117,7 @@ class ObserverGains:
             a motor is flagged faulty: the noise and unmodelled-dynamics margin.
         detect_hold_s: the CUSUM's alarm level ``h`` [s]: a motor is flagged once the integral of its excess
             ``|d_i| - threshold`` reaches ``h`` (a 10 % loss against the 5 % threshold: 0.1 s), and cleared when
-            the sum has decayed to 0 (Page's test on the excess; the sum is capped at ``2 h``).
+            the sum has decayed to 0 (Page's test on the excess; the sum is capped at ``6 h``).
         inertia_uncertainty: the stated bound ``eps_J`` on the relative error of each principal moment of inertia;
             the threshold grows by what it can explain: ``|M^+| (eps_J / (1 - eps_J)) |J omega_dot|`` per motor,
             low-pass filtered like the residual, relative to the motor's thrust.
@@ -272,8 +272,10 @@ def _observer_kernel(idx, Y, U, full, started, F, y_prev, y_hat, e_prev, v_prev,
             lam_out[j, c] = lam
             bias_out[j, c] = w[2 + c]
             # detection and isolation: a CUSUM of the excess over the threshold (Page's test), raised at ``hold``
-            # (relative thrust x seconds), cleared when the sum is back at 0
-            over[k, c] = min(max(over[k, c] + dt * (abs(lam - 1.0) - thr - extra - unc), 0.0), 2.0 * hold)
+            # (relative thrust x seconds), cleared when the sum is back at 0; capped at 6 hold, so a flagged fault
+            # rides through a manoeuvre's raised threshold and an ended one (intermittent) clears within ~1 s
+            dev = abs(lam - 1.0)
+            over[k, c] = min(max(over[k, c] + dt * (dev - thr - extra - unc), 0.0), 6.0 * hold)
             if over[k, c] >= hold:
                 detected[k, c] = True
             elif over[k, c] <= 0.0:
@@ -285,8 +287,24 @@ def _observer_kernel(idx, Y, U, full, started, F, y_prev, y_hat, e_prev, v_prev,
 class QuadReducedOrderSMO:
     """Reduced-order SMO fault observer (batched over agents); see the module docstring."""
 
-    slot_state = ("started", "F", "F_bar", "y_prev", "y_hat", "e", "v", "u_eq", "f_hat", "phi_hat", "over", "detected",
-                  "common", "thr_dyn", "age", "offset")
+    slot_state = (
+        "started",
+        "F",
+        "F_bar",
+        "y_prev",
+        "y_hat",
+        "e",
+        "v",
+        "u_eq",
+        "f_hat",
+        "phi_hat",
+        "over",
+        "detected",
+        "common",
+        "thr_dyn",
+        "age",
+        "offset",
+    )
 
     order = "reduced"
     full = False

@@ -146,8 +146,9 @@ def run_jobs(jobs: list[Job], workers: int = 1, progress_bar: bool = True, engin
         if workers == 1:
             for i, job in enumerate(jobs):
                 done = [0]
+                steps = _episode_steps(job.scenario)
 
-                def progress(k, job=job, done=done, steps=_episode_steps(job.scenario)):
+                def progress(k, job=job, done=done, steps=steps):
                     frac = min(1.0, k / steps)
                     bar.update(job.count * frac - done[0])
                     done[0] = job.count * frac
