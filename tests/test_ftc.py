@@ -302,3 +302,30 @@ def test_residual_action_mode_with_zero_action_flies_the_reference_policy():
     _, _, _, _, i_push = env.step({a: np.ones(4, np.float32) for a in env.agents})
     delta = i_push["uav_0"]["thrust_command"] - i_zero["uav_0"]["thrust_command"]
     assert np.all(delta <= 0.2 * P.max_thrust + 1e-9) and np.all(delta > 0)
+
+
+# --------------------------------------------------------------------------- detection under model mismatch
+def _detection_run(faults, episodes=8):
+    from baselines.batched_eval import run_batch
+    from swarm_env import ParamUncertainty, Turbulence
+
+    mismatch = dict(param_uncertainty=ParamUncertainty(mass_rel=0.2, inertia_rel=0.2, motor_gain_rel=0.03),
+                    wind=(1.0, 0.5, 0.0), turbulence=Turbulence(sigma=(0.3, 0.3, 0.15)))  # fmt: skip
+    return run_batch("smo_ftc", "random_faults", episodes, seed=900, record=True, faults=faults, episode_seconds=12.0,
+                     **mismatch)  # fmt: skip
+
+
+def test_detector_tells_a_10_percent_loss_from_20_percent_model_mismatch():
+    from swarm_env import FaultProcess
+
+    healthy = _detection_run(None)
+    s = healthy.series
+    flying = s["flying"][..., None] & np.ones(4, bool)
+    assert (s["detected"] & flying).sum() / flying.sum() < 0.01  # under 1 % of healthy motor-time flagged
+    loe = _detection_run(FaultProcess(vehicle_fault_prob=1.0, kinds=(("loss_of_effectiveness", 1.0),),
+                                      loss_of_effectiveness=(0.9, 0.9), onset_s=(6.0, 8.0)))  # fmt: skip
+    onsets = [o for e in range(loe.episodes) for o in loe.episode_metrics(e)[1] if not o["lost_before"]]
+    assert len(onsets) >= 14
+    within = np.mean([o["detected"] and o["detection_delay_s"] <= 1.0 for o in onsets])
+    isolated = np.mean([bool(o["isolated"]) for o in onsets])
+    assert within >= 0.85 and isolated >= 0.85, (within, isolated)
