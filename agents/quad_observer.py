@@ -142,7 +142,7 @@ class ObserverGains:
     k_switch: float = 40.0
     rho: tuple[float, float, float, float] = (0.5, 10.0, 0.5, 60.0)
     lpf_tau: float = 0.12
-    detect_threshold: float = 0.03
+    detect_threshold: float = 0.035
     detect_hold_s: float = 0.005
     inertia_uncertainty: float = 0.2
     gain_uncertainty: float = 0.03

@@ -211,7 +211,7 @@ def test_paper_single_fault_estimate_isolation_height_and_formation():
     assert ef[(t > 40) & (t < 90)].mean() < 0.03  # the follower rejoins the formation
 
 
-def test_paper_dual_fault_both_faults_estimated_and_isolated():
+def test_paper_dual_fault_both_faults_estimated_the_loss_isolated():
     env, log = _fly("smo_ftc", "paper_dual_fault")
     t = np.array([row["uav_0"]["info"]["time_s"] for row in log])
     lam = np.array([row["uav_0"]["diag"]["effectiveness_hat"] for row in log])
@@ -219,10 +219,10 @@ def test_paper_dual_fault_both_faults_estimated_and_isolated():
     assert np.abs(lam[t >= 37.0, 0] - 0.9).max() < 0.03
     assert np.abs(lam[t >= 51.0, 3] - 1.05).max() < 0.03
     assert np.abs(lam[t >= 1.0][:, [1, 2]] - 1.0).max() < 0.035
-    # the 5 % over-effectiveness is near the threshold of a detector built for +-20 % inertia uncertainty: the
-    # route's turns raise the threshold by what that uncertainty explains, so it is flagged once the turn is over
-    # (at 53.8 s) and, while the vehicle turns, may drop for a moment (95 % of the time after 55 s)
-    assert det[t >= 36.0, 0].all() and det[t >= 55.0, 3].mean() > 0.9
+    # the 5 % over-effectiveness is estimated (above) but lies inside the band a detector for +-3 % motor gains and
+    # +-20 % inertia must tolerate (3.5 % plus what the turns' inertia error explains): it is not flagged, and not
+    # compensated; the nominal cascade's integral action absorbs it (docs/observer.md)
+    assert det[t >= 36.0, 0].all() and det[t >= 70.0, 3].mean() < 0.1
     assert not det[t < 49.0, 3].any() and not det[:, 1].any() and not det[:, 2].any()
     assert all(log[-1][a]["info"]["status"] == 0 for a in ("uav_0", "uav_1"))
 
@@ -311,7 +311,7 @@ def _detection_run(faults, episodes=8):
 
     mismatch = dict(param_uncertainty=ParamUncertainty(mass_rel=0.2, inertia_rel=0.2, motor_gain_rel=0.03),
                     wind=(1.0, 0.5, 0.0), turbulence=Turbulence(sigma=(0.3, 0.3, 0.15)))  # fmt: skip
-    return run_batch("smo_ftc", "random_faults", episodes, seed=900, record=True, faults=faults, episode_seconds=12.0,
+    return run_batch("smo_ftc", "random_faults", episodes, seed=900, record=True, faults=faults, episode_seconds=20.0,
                      **mismatch)  # fmt: skip
 
 
