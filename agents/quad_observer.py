@@ -116,7 +116,7 @@ class ObserverGains:
         detect_threshold: the differential relative thrust error ``|d_i|`` (after the take-off trim) above which
             a motor is flagged faulty: the noise and unmodelled-dynamics margin.
         detect_hold_s: the CUSUM's alarm level ``h`` [s]: a motor is flagged once the integral of its excess
-            ``|d_i| - threshold`` reaches ``h`` (a 10 % loss against the 5 % threshold: 0.1 s), and cleared when
+            ``|d_i| - threshold`` reaches ``h`` (a 10 % loss against the 3.5 % threshold: 0.08 s), and cleared when
             the sum has decayed to 0 (Page's test on the excess; the sum is capped at ``6 h``).
         inertia_uncertainty: the stated bound ``eps_J`` on the relative error of each principal moment of inertia;
             the threshold grows by what it can explain: ``|M^+| (eps_J / (1 - eps_J)) |J omega_dot|`` per motor,
