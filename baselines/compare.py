@@ -19,7 +19,6 @@ import argparse
 import json
 import math
 import time
-from pathlib import Path
 
 from ._cli import output_file, positive_int
 
@@ -33,16 +32,6 @@ METRICS = (
 )
 
 
-def _policy_factory(spec: str):
-    """(name, factory(venv)) for ``name`` or ``name=PATH``."""
-    import agents
-
-    if "=" in spec:
-        name, path = spec.split("=", 1)
-        return name, (lambda v, path=path: agents.load(path, v))
-    return spec, (lambda v, spec=spec: agents.make(spec, v))
-
-
 def _fmt(ci, scale, fmt) -> str:
     m, lo, hi = ci
     if math.isnan(m):
@@ -52,14 +41,15 @@ def _fmt(ci, scale, fmt) -> str:
 
 def compare(policies: list[str], scenarios: list[str], episodes: int, seed: int, reference: str | None) -> dict:
     from .batched_eval import paired_difference, run_batch
+    from .evaluate import make_policy, policy_name
 
     out: dict = {"episodes": episodes, "seed": seed, "reference": reference, "scenarios": {}}
     for scenario in scenarios:
         per: dict = {}
         for spec in policies:
-            name, factory = _policy_factory(spec)
+            name = policy_name(spec)
             t0 = time.perf_counter()
-            res = run_batch(factory, scenario, episodes, seed=seed)
+            res = run_batch(lambda v, spec=spec: make_policy(spec, v), scenario, episodes, seed=seed)
             per[name] = {"per_episode": {k: v.tolist() for k, v in res.per_episode().items()},
                          "summary": res.summary(), "wall_s": time.perf_counter() - t0,
                          "us_per_agent_step": 1e6 * res.wall_s / max(res.agent_steps, 1)}  # fmt: skip
@@ -95,8 +85,6 @@ def table(result: dict) -> str:
 
 
 def main(argv: list[str] | None = None) -> dict:
-    import swarm_env
-
     ap = argparse.ArgumentParser(prog="python -m baselines.compare", description=__doc__.splitlines()[0])
     ap.add_argument("--policies", nargs="+", required=True, help="names (agents.POLICIES) or name=RUN_PATH")
     ap.add_argument("--scenarios", nargs="+", default=["random_faults", "severe_faults"])
@@ -105,17 +93,9 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--reference", default="smo_ftc", help="policy the paired differences are taken to")
     ap.add_argument("--out", type=output_file, default=None, help="JSON file with every per-episode value")
     args = ap.parse_args(argv)
-    import agents
+    from .evaluate import check_specs
 
-    for spec in args.policies:
-        name = spec.split("=", 1)[0]
-        if "=" in spec and not Path(spec.split("=", 1)[1]).exists():
-            ap.error(f"{spec}: no run at {spec.split('=', 1)[1]}")
-        if "=" not in spec and name not in agents.POLICIES:
-            ap.error(f"unknown policy {name!r}; valid: {', '.join(agents.POLICIES)} or name=RUN_PATH")
-    for s in args.scenarios:
-        if s not in swarm_env.scenarios():
-            ap.error(f"unknown scenario {s!r}; valid: {', '.join(swarm_env.scenarios())}")
+    check_specs(ap, args.policies, args.scenarios)
     if args.seed < 0:
         ap.error("--seed must be >= 0")
     result = compare(args.policies, args.scenarios, args.episodes, args.seed, args.reference)

@@ -261,7 +261,6 @@ GROUPS = {
     "swarm": "swarm (every follower; RMSEs over t >= 5 s while flying)",
     "observer": "fault detection and estimation (policies with a fault estimator)",
 }
-CRASH_KINDS = ("ground_impact", "tilt_limit", "arena_exit", "collision", "loss_of_control", "tip_over")
 
 
 def episode_values(ep: dict, metric: Metric) -> float:
@@ -311,13 +310,15 @@ def summarize(results: list[dict]) -> dict:
             cell["top_view"] = r["top_view"]
         for k in ("act_s", "act_agent_steps", "wall_s", "agent_steps"):
             cell[k] += r[k]
+    from swarm_env.dynamics import STATUS_NAMES
+
     for per in table.values():
         for cell in per.values():
             cell["episodes"].sort(key=lambda e: e["episode"])
             cell["traces"] = {k: np.concatenate(v) for k, v in cell["traces"].items()}
             cell["summary"] = {metric_id(m): bootstrap_ci([episode_values(e, m) for e in cell["episodes"]])
                                for m in METRICS}  # fmt: skip
-            for kind in CRASH_KINDS:
+            for kind in STATUS_NAMES[1:]:  # the crash kinds
                 cell["summary"][f"swarm.crash_rate_{kind}"] = bootstrap_ci([e[f"crash_rate_{kind}"]
                                                                             for e in cell["episodes"]])  # fmt: skip
             us = 1e6 * cell["act_s"] / cell["act_agent_steps"] if cell["act_agent_steps"] else math.nan
@@ -422,10 +423,34 @@ def add_arguments(ap: argparse.ArgumentParser, policies=DEFAULT_POLICIES, scenar
     ap.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
+def check_specs(ap: argparse.ArgumentParser, policies, scenarios) -> None:
+    """Argparse errors for unknown policies or scenarios, missing run paths and repeated names (shared by the
+    evaluation and comparison commands)."""
+    import agents
+    import swarm_env
+
+    names = [policy_name(p) for p in policies]
+    dup = sorted({n for n in names if names.count(n) > 1})
+    if dup:
+        ap.error(f"policy names must be unique, {dup} repeat; rename one as NAME=RUN_PATH")
+    for spec in policies:
+        if "=" in spec:
+            name, path = spec.split("=", 1)
+            if not name or not Path(path).exists():
+                ap.error(f"{spec!r}: no run at {path}; expected NAME=RUN_PATH with an existing run folder or "
+                         f"model .zip")  # fmt: skip
+        elif spec not in agents.POLICIES:
+            ap.error(f"unknown policy {spec!r}; valid: {', '.join(agents.POLICIES)} or NAME=RUN_PATH")
+    for s in scenarios:
+        if s not in swarm_env.scenarios():
+            ap.error(f"unknown scenario {s!r}; valid: {', '.join(swarm_env.scenarios())}")
+    if len(set(scenarios)) != len(scenarios):
+        ap.error("each scenario may be given once")
+
+
 def validate(ap: argparse.ArgumentParser, args) -> None:
     """Reject bad arguments before any compute (argparse errors, exit status 2): unknown policies, scenarios or
     run paths, duplicate names, and policies that cannot be built for a scenario."""
-    import agents
     import swarm_env
 
     if args.engine == "ray":
@@ -435,22 +460,7 @@ def validate(ap: argparse.ArgumentParser, args) -> None:
             ap.error("--engine ray needs Ray: pip install -e '.[rllib]'")
     elif args.address:
         ap.error("--address needs --engine ray")
-    names = [policy_name(p) for p in args.policies]
-    dup = sorted({n for n in names if names.count(n) > 1})
-    if dup:
-        ap.error(f"policy names must be unique, {dup} repeat; rename one as NAME=RUN_PATH")
-    for spec in args.policies:
-        if "=" in spec:
-            name, path = spec.split("=", 1)
-            if not name or not Path(path).exists():
-                ap.error(f"{spec!r}: expected NAME=RUN_PATH with an existing run folder or model .zip")
-        elif spec not in agents.POLICIES:
-            ap.error(f"unknown policy {spec!r}; valid: {', '.join(agents.POLICIES)} or NAME=RUN_PATH")
-    for s in args.scenarios:
-        if s not in swarm_env.scenarios():
-            ap.error(f"unknown scenario {s!r}; valid: {', '.join(swarm_env.scenarios())}")
-    if len(set(args.scenarios)) != len(args.scenarios):
-        ap.error("each scenario may be given once")
+    check_specs(ap, args.policies, args.scenarios)
     for s in args.scenarios:  # every policy must be buildable for every scenario (e.g. a model's action space)
         venv = swarm_env.vec_env(s, num_envs=1)
         for spec in args.policies:

@@ -38,13 +38,7 @@ def figures(tr: Trace, out: Path, prefix: str, compare: Trace | None = None) -> 
 
     Renders with matplotlib's object-oriented API on Agg canvases: pyplot's state and the user's backend
     are left alone."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    def subplots(nrows=1, ncols=1, *, figsize, **kw):
-        fig = Figure(figsize=figsize)
-        FigureCanvasAgg(fig)
-        return fig, fig.subplots(nrows, ncols, **kw)
+    from .report import agg_figure as subplots
 
     out.mkdir(parents=True, exist_ok=True)
     t = tr.time

@@ -85,13 +85,19 @@ def csv_rows(table: dict):
                        "privileged": c["privileged"]}  # fmt: skip
 
 
-def _figure(nrows=1, ncols=1, figsize=(8, 4), **kw):
+def agg_figure(nrows=1, ncols=1, *, figsize=(8, 4), **kw):
+    """``(fig, axes)`` on an Agg canvas (matplotlib's object-oriented API: pyplot's state and the user's backend
+    are left alone); ``kw`` go to ``Figure.subplots``."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
     fig = Figure(figsize=figsize)
     FigureCanvasAgg(fig)
-    return fig, fig.subplots(nrows, ncols, squeeze=False, **kw)
+    return fig, fig.subplots(nrows, ncols, **kw)
+
+
+def _figure(nrows=1, ncols=1, figsize=(8, 4), **kw):
+    return agg_figure(nrows, ncols, figsize=figsize, squeeze=False, **kw)
 
 
 BAR_METRICS = ("fault.crashed", "fault.peak_formation_m", "fault.height_rmse_m", "fault.height_recovered",
@@ -192,7 +198,6 @@ def write_all(table: dict, meta: dict, folder: Path, figures: bool = True) -> li
 
     put("summary.md", markdown(table, meta))
     fields = ["scenario", "policy", "metric", "mean", "low", "high", "n", "privileged"]
-    (folder / "summary.csv").parent.mkdir(parents=True, exist_ok=True)
     with open(folder / "summary.csv", "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=fields)
         w.writeheader()
