@@ -10,7 +10,7 @@ from __future__ import annotations
 from swarm_env.errors import ConfigError
 
 from .base import Policy
-from .ftc import SMOFTC, FTCCascade, OracleFTC, SMOFTCFullOrder
+from .ftc import SMOFTC, FTCCascade, OracleFTC
 from .learned import LearnedPolicy, ResidualLearnedPolicy, ShippedPPO, load
 from .pid import PIDCascade, PIDGains, PIDPolicy
 
@@ -19,13 +19,12 @@ POLICIES: dict[str, type[Policy]] = {
     "nominal": FTCCascade,
     "pid": PIDPolicy,
     "oracle_ftc": OracleFTC,
-    "smo_ftc_full_order": SMOFTCFullOrder,
     "ppo": ShippedPPO,
     "ppo_residual": ResidualLearnedPolicy,
 }
 """Registered policy names -> classes (``ppo`` and ``ppo_residual`` load the shipped learned models)."""
 
-CLASSICAL = ("smo_ftc", "nominal", "pid", "oracle_ftc", "smo_ftc_full_order")
+CLASSICAL = ("smo_ftc", "nominal", "pid", "oracle_ftc")
 """The model-based policies (no learned weights)."""
 
 
@@ -76,7 +75,6 @@ __all__ = [
     "ShippedPPO",
     "Policy",
     "SMOFTC",
-    "SMOFTCFullOrder",
     "load",
     "make",
     "residual_env",

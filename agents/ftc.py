@@ -4,7 +4,6 @@ compensation with the observer's fault estimate (Eq. 55-56).
 Policies (``agents.make(name, env)``):
 
 * ``smo_ftc``: the reference policy, reduced-order SMO fault estimates (``agents.quad_observer``).
-* ``smo_ftc_full_order``: the same with the full-order SMO.
 * ``nominal``: the same cascade without observer and compensation.
 * ``oracle_ftc``: compensates with the true fault read from ``infos`` (privileged upper bound).
 
@@ -28,7 +27,7 @@ from .allocation import allocate_one, tilt_thrust_one
 from .base import Policy, applied_thrust, split_observation
 from .ismc import IntegralSMC, ISMCGains, ismc_step_one
 from .outer_loop import FormationGains, FormationLoop, formation_step_one
-from .quad_observer import ObserverGains, QuadFullOrderSMO, QuadReducedOrderSMO
+from .quad_observer import ObserverGains, QuadReducedOrderSMO
 from .safety import SeparationGains, separation_filter
 
 # observation columns used by the cascade kernel (swarm_env.OBS_LAYOUT), passed as an argument
@@ -234,13 +233,6 @@ class SMOFTC(FTCCascade):
             }
             for a, i in self.index.items()
         }
-
-
-class SMOFTCFullOrder(SMOFTC):
-    """``agents.make("smo_ftc_full_order", env)``: the reference scheme with the full-order SMO."""
-
-    name = "smo_ftc_full_order"
-    observer_cls = QuadFullOrderSMO
 
 
 class OracleFTC(FTCCascade):

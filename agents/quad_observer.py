@@ -1,4 +1,4 @@
-"""Sliding-mode fault observers for the quadrotor: reduced order (the paper's) and full order (baseline).
+"""The reduced-order sliding-mode fault observer of the quadrotor (the paper's Section 3), batched.
 
 Partition (Section 3, Eq. 32): the unmeasured part ``x1`` is the 4 motor thrusts, the measured part
 ``y = x2`` the rigid-body state ``(position, ground velocity, Euler angles, body rates)`` (12). The
@@ -16,6 +16,12 @@ Discrete-time implementation at the control rate, batched over agents:
   interval-average thrust ``F_bar`` (Eq. 37's ``G2(T^-1 z, u)`` with the measured part of ``z``);
 * equivalent output injection with the boundary-layer correction ``v_eq = LPF(v + a e_y)``, and
   reconstruction ``[Phi; f] = [D2 E2](y)^+ v_eq`` (Eq. 49-53; the input matrix at the measured attitude).
+
+The switching gain of each output block is Eq. 39 from the design (``SMODesign.rho_blocks``, for the stated fault
+and disturbance bounds of :class:`ObserverGains`); its layer is the narrowest in which the sampled switching term
+does not chatter. "Reduced order": of the 16 states ``[F; y]`` only the unmeasured ``x1 = F`` has an observer state
+(``z1``, Eq. 36-37); the measured ``y`` enters the known dynamics directly, and ``y_hat`` exists only to produce
+the output error whose equivalent injection carries the faults (``docs/observer.md``).
 """
 
 from __future__ import annotations
@@ -25,9 +31,9 @@ from dataclasses import dataclass
 
 import numba as nb
 import numpy as np
-import scipy.linalg
 
 from swarm_env.dynamics import rotation
+from swarm_env.errors import ConfigError
 from swarm_env.params import QuadParams
 
 from .smo import SMODesign, design_reduced_order_smo
@@ -50,12 +56,23 @@ def _linear_model(params: QuadParams):
     return A, B, C, D, E
 
 
-def quadrotor_smo_design(params: QuadParams, gamma_fault: float | None = None, gamma_dist: float = 2.0) -> SMODesign:
-    """The reduced-order SMO design (and its checked conditions) for a quadrotor of nominal ``params``."""
+OUTPUT_BLOCKS = ((0, 1, 2), (3, 4, 5), (6, 7, 8), (9, 10, 11))
+"""Rows of the measured state ``y`` with one switching term each: position, ground velocity, Euler angles, body rates."""
+
+
+def quadrotor_smo_design(params: QuadParams, gamma_fault: float | None = None, gamma_dist: float = 2.0,
+                         margin: float = 0.1) -> SMODesign:  # fmt: skip
+    """The reduced-order SMO design (and its checked conditions) for a quadrotor of nominal ``params``.
+
+    ``gamma_fault`` bounds ``||f||`` [N] (default ``2 F_max``: two motors each off by up to ``F_max``,
+    ``sqrt(2) F_max``, plus what +-20 % mass can add, ``0.2 m g``), ``gamma_dist`` the horizontal disturbance
+    acceleration [m/s^2], ``margin`` is Eq. 39's ``W``; ``rho_blocks`` holds Eq. 39's gain per
+    :data:`OUTPUT_BLOCKS` (position and attitude carry no unknown input: ``W`` only).
+    """
     A, B, C, D, E = _linear_model(params)
     return design_reduced_order_smo(
         A, C, D=D, E=E, B=B, lipschitz=0.0, gamma1=gamma_dist,
-        gamma2=params.max_thrust * 2.0 if gamma_fault is None else gamma_fault, W=0.1,
+        gamma2=params.max_thrust * 2.0 if gamma_fault is None else gamma_fault, W=margin, blocks=OUTPUT_BLOCKS,
     )  # fmt: skip
 
 
@@ -104,14 +121,18 @@ def _model_arrays(params: QuadParams):
 
 @dataclass(frozen=True)
 class ObserverGains:
-    """Discrete SMO tuning.
+    """The observer's stated bounds and design choices (the switching gains and layers follow from them).
 
     Attributes:
-        a: stable linear output-error gain (``A22^s = -a I``) [1/s].
-        k_switch: linear-equivalent gain ``rho / delta`` of the smooth switching term inside its layer [1/s];
-            ``dt (a + k_switch) ~ 1`` is dead-beat at the control rate.
-        rho: switching gain per block (position, velocity, attitude, rate) in the block's units per s
-            (Eq. 39 bound: the velocity and rate blocks cover the largest thrust fault).
+        a: stable linear output-error gain (``A22^s = -a I``) [1/s]; ``a dt < 1``.
+        fault_bound: ``gamma_2`` of Eq. 39, the bound on ``||f||`` [N] (None: ``2 F_max``, see
+            :func:`quadrotor_smo_design`).
+        disturbance_bound: ``gamma_1`` of Eq. 39, the bound on the horizontal disturbance acceleration [m/s^2].
+        margin: ``W`` of Eq. 39 (in each block's units per s).
+            The switching gain of each output block is Eq. 39's ``rho_b = ||D2_b|| gamma_1 + ||E2_b|| gamma_2 + W``
+            (``SMODesign.rho_blocks``); its layer ``delta_b = dt rho_b / (1 - a dt)`` is the narrowest one in which the
+            sampled smooth term ``rho e/(||e|| + delta)`` does not chatter (dead-beat inside: ``dt (a + rho/delta) =
+            1``), so the discrete sliding band is reached and kept for every fault within the bound.
         lpf_tau: time constant of the equivalent-injection low-pass filter [s].
         detect_threshold: the differential relative thrust error ``|d_i|`` (after the take-off trim) above which
             a motor is flagged faulty: the noise and unmodelled-dynamics margin.
@@ -139,8 +160,9 @@ class ObserverGains:
     """
 
     a: float = 10.0
-    k_switch: float = 40.0
-    rho: tuple[float, float, float, float] = (0.5, 10.0, 0.5, 60.0)
+    fault_bound: float | None = None
+    disturbance_bound: float = 2.0
+    margin: float = 0.1
     lpf_tau: float = 0.12
     detect_threshold: float = 0.035
     detect_hold_s: float = 0.005
@@ -151,9 +173,9 @@ class ObserverGains:
 
 
 @nb.njit(cache=True)
-def _observer_kernel(idx, Y, U, full, started, F, y_prev, y_hat, e_prev, v_prev, u_eq, f_hat, phi_hat, F_bar, over,
-                     detected, common, thr_dyn, age, offset, model, JM, Gl, Inj, rho, delta, alpha, decay, avg, dt, thr,
-                     hold, fmin, eps_j, Mtau, beta, k_cal0, k_cal1, thr_cal, lam_out, bias_out, det_out):  # fmt: skip
+def _observer_kernel(idx, Y, U, started, F, y_prev, y_hat, e_prev, v_prev, u_eq, f_hat, phi_hat, F_bar, over,
+                     detected, common, thr_dyn, age, offset, model, JM, a_gain, a_inj, rho, delta, alpha, decay, avg, dt,
+                     thr, hold, fmin, eps_j, Mtau, beta, k_cal0, k_cal1, thr_cal, lam_out, bias_out, det_out):  # fmt: skip
     m, g, J, Jinv, mix, kd, kw = model
     rel = np.empty(4)
     srt = np.empty(4)
@@ -181,11 +203,8 @@ def _observer_kernel(idx, Y, U, full, started, F, y_prev, y_hat, e_prev, v_prev,
             Fb[i] = u[i] + (F[k, i] - u[i]) * avg
             F_bar[k, i] = Fb[i]
             F[k, i] = u[i] + (F[k, i] - u[i]) * decay
-        # prediction over the last interval: the model at the measured (reduced) or estimated (full) state
-        if full:
-            rb_rates_one(y_hat[k], Fb, m, g, J, Jinv, mix, kd, kw, rates, R)
-        else:
-            rb_rates_one(y_prev[k], Fb, m, g, J, Jinv, mix, kd, kw, rates, R)
+        # prediction over the last interval: the known dynamics at the measured state (the reduced-order form)
+        rb_rates_one(y_prev[k], Fb, m, g, J, Jinv, mix, kd, kw, rates, R)
         # the torque the inertia uncertainty can explain: eps_J / (1 - eps_J) |J omega_dot| per axis, at the
         # model's angular acceleration over the interval
         # (the inertia error is a constant factor, so the low-pass filter acts on the signed torque: the bound is
@@ -194,14 +213,8 @@ def _observer_kernel(idx, Y, U, full, started, F, y_prev, y_hat, e_prev, v_prev,
             thr_dyn[k, i] += alpha * (J[i, 0] * rates[9] + J[i, 1] * rates[10] + J[i, 2] * rates[11] - thr_dyn[k, i])
             tau_unc[i] = eps_j * abs(thr_dyn[k, i])
         if started[k]:
-            for i in range(12):
-                acc = rates[i] + v_prev[k, i]
-                if full:  # dense output-error gain
-                    for c in range(12):
-                        acc += Gl[i, c] * e_prev[k, c]
-                else:  # A22s = -a I: a diagonal gain
-                    acc += Gl[i, i] * e_prev[k, i]
-                y_hat[k, i] += dt * acc
+            for i in range(12):  # A22s = -a I
+                y_hat[k, i] += dt * (rates[i] + v_prev[k, i] + a_gain * e_prev[k, i])
         for i in range(12):
             e[i] = y[i] - y_hat[k, i]
         e[8] = (e[8] + math.pi) % (2.0 * math.pi) - math.pi
@@ -215,13 +228,7 @@ def _observer_kernel(idx, Y, U, full, started, F, y_prev, y_hat, e_prev, v_prev,
                 v_prev[k, i] = rho[i] * e[i] / (nrm + delta[i])
         # equivalent injection with the boundary-layer correction, low-pass filtered
         for i in range(12):
-            inj = v_prev[k, i]
-            if full:
-                for c in range(12):
-                    inj += Inj[i, c] * e[c]
-            else:
-                inj += Inj[i, i] * e[i]
-            u_eq[k, i] += alpha * (inj - u_eq[k, i])
+            u_eq[k, i] += alpha * (v_prev[k, i] + a_inj * e[i] - u_eq[k, i])
             e_prev[k, i] = e[i]
             y_prev[k, i] = y[i]
         started[k] = True
@@ -306,8 +313,6 @@ class QuadReducedOrderSMO:
         "offset",
     )
 
-    order = "reduced"
-    full = False
 
     def __init__(self, params: QuadParams, dt: float, gains: ObserverGains | None = None,
                  correct_boundary_layer: bool = True) -> None:  # fmt: skip
@@ -315,13 +320,18 @@ class QuadReducedOrderSMO:
         self.dt = dt
         self.gains = g = gains or ObserverGains()
         self.correct = correct_boundary_layer
-        self.design = quadrotor_smo_design(params)
+        if not 0.0 <= g.a * dt < 1.0:
+            raise ConfigError(f"ObserverGains.a = {g.a} with dt = {dt} s: need 0 <= a dt < 1 (a < {1.0 / dt:g} /s)")
+        self.design = quadrotor_smo_design(params, g.fault_bound, g.disturbance_bound, g.margin)
         wm = params.motor_bandwidth
         self._decay = math.exp(-wm * dt)
         # average of the first-order response over a step: F_bar = u + (F0 - u) * avg
         self._avg = (1.0 - self._decay) / (wm * dt)
-        self._rho = np.concatenate([np.full(3, r) for r in g.rho])
-        self._delta = self._rho / g.k_switch
+        # Eq. 39 per block from the design, and the layer in which the sampled switching term is dead-beat
+        self.rho = self.design.rho_blocks.copy()
+        self.layer = dt * self.rho / (1.0 - g.a * dt)
+        self._rho = np.repeat(self.rho, 3)
+        self._delta = np.repeat(self.layer, 3)
         self._alpha = dt / (g.lpf_tau + dt)
         self._model = _model_arrays(params)
         self._JM = np.linalg.solve(params.inertia_matrix(), params.mixer()[1:])
@@ -329,15 +339,9 @@ class QuadReducedOrderSMO:
         self._beta = dt / (g.common_tau + dt)
         self._eps_j = g.inertia_uncertainty / (1.0 - g.inertia_uncertainty)
         self._k_cal = tuple(int(round(t / dt)) for t in g.calibration_s)
-        self._Gl, self._Inj = self._linear_terms()
-        if not self.correct:
-            self._Inj = np.zeros((12, 12))
-
-    def _linear_terms(self) -> tuple[np.ndarray, np.ndarray]:
-        """Output-error gain of the estimator and the linear part of the bias-free injection: ``a I`` both
-        (error dynamics ``de = -a e + E f - v``, so ``E f = v + a e`` in steady state)."""
-        a = self.gains.a * np.eye(12)
-        return a, a
+        # error dynamics de = -a e + E f + D Phi - v, so E f + D Phi = v + a e where e is steady (the boundary-layer
+        # correction of the equivalent injection)
+        self._a_inj = g.a if self.correct else 0.0
 
     def reset(self, n: int) -> None:
         self.n = n
@@ -371,29 +375,10 @@ class QuadReducedOrderSMO:
         g = self.gains
         fmin = 0.05 * self.params.max_thrust
         _observer_kernel(idx, np.ascontiguousarray(y, dtype=float), np.ascontiguousarray(u_applied, dtype=float),
-                         self.full, self.started, self.F, self.y_prev, self.y_hat, self.e, self.v, self.u_eq,
+                         self.started, self.F, self.y_prev, self.y_hat, self.e, self.v, self.u_eq,
                          self.f_hat, self.phi_hat, self.F_bar, self.over, self.detected, self.common, self.thr_dyn,
-                         self.age, self.offset, self._model, self._JM, self._Gl, self._Inj, self._rho, self._delta,
+                         self.age, self.offset, self._model, self._JM, g.a, self._a_inj, self._rho, self._delta,
                          self._alpha, self._decay, self._avg, self.dt, g.detect_threshold, g.detect_hold_s, fmin,
                          self._eps_j, self._Mtau, self._beta, self._k_cal[0], self._k_cal[1], g.gain_uncertainty, lam,
                          bias, det)  # fmt: skip
         return lam, bias, det
-
-
-class QuadFullOrderSMO(QuadReducedOrderSMO):
-    """Full-order SMO baseline: the whole estimate ``x_hat = [y_hat; F_hat]`` is propagated through the nominal
-    nonlinear model at the *estimated* state, corrected by a dense gain ``G_l`` from the observer Riccati
-    equation of the linearisation (its motor rows zero, so the fault is not absorbed into ``F_hat``), plus the
-    smooth switching term on the measured rows (Edwards & Spurgeon's full-order form)."""
-
-    order = "full"
-    full = True
-
-    def _linear_terms(self) -> tuple[np.ndarray, np.ndarray]:
-        A, _, _, _, _ = _linear_model(self.params)
-        Arb = A[4:, 4:]
-        a = self.gains.a
-        P = scipy.linalg.solve_continuous_are(Arb.T, np.eye(12), np.eye(12), np.eye(12) / a**2)
-        L_rb = P * a**2
-        # error dynamics de = (A - L_rb) e + E f - v: in steady state E f = v + (L_rb - A) e
-        return L_rb, L_rb - Arb

@@ -38,6 +38,11 @@ import scipy.linalg
 from swarm_env.errors import DesignError
 
 
+def _norm2(M: np.ndarray) -> float:
+    """Spectral norm, 0 for an empty matrix."""
+    return float(np.linalg.norm(M, 2)) if M.size else 0.0
+
+
 def _rank(M: np.ndarray, tol: float) -> int:
     if M.size == 0:
         return 0
@@ -62,6 +67,8 @@ class SMODesign:
         T: (n, n) Eq. 34 transformation ``[[I, K], [0, I]]`` in observer coordinates.
         zeros: invariant zeros of ``(A, [D E], C)``.
         rho0, rho1: switching gain of Eq. 39, ``rho = rho1 ||e_y|| + rho0``.
+        rho_blocks: Eq. 39's constant part per output block (``blocks``), ``||D2_b|| gamma_1 + ||E2_b|| gamma_2 + W``
+            with ``D2_b``, ``E2_b`` the block's rows of ``C D``, ``C E`` (one block, all outputs, by default: ``[rho0]``).
         M_d, M_f: reconstruction: ``Phi_hat = M_d v_eq``, ``f_hat = M_f v_eq`` with ``v_eq`` in the
             original output coordinates (Eq. 52-53).
         lipschitz, theorem1_margin: ``L_g`` used and ``lambda_min(Q1) - 2 L_g ||[P1 P2]||`` (> 0).
@@ -91,6 +98,7 @@ class SMODesign:
     zeros: np.ndarray
     rho0: float
     rho1: float
+    rho_blocks: np.ndarray
     M_d: np.ndarray
     M_f: np.ndarray
     lipschitz: float
@@ -146,6 +154,7 @@ def design_reduced_order_smo(
     W: float = 0.1,
     riccati_q: float = 1.0,
     riccati_r: float = 1.0,
+    blocks=None,
     tol: float = 1e-9,
 ) -> SMODesign:
     """Design the reduced-order SMO of Eq. 37 for ``(A, B, C, D, E)``.
@@ -159,6 +168,8 @@ def design_reduced_order_smo(
         lipschitz: ``L_g`` of the nonlinearity acting on the ``z1`` dynamics (Eq. 38; 0 for a linear one).
         gamma1, gamma2: bounds on ``||Phi||`` and ``||f||`` (Eq. 39). W: positive margin of Eq. 39.
         riccati_q, riccati_r: weights of the Riccati equation that picks ``L``.
+        blocks: output-index groups (sequences of row indices of ``C``), one switching term each (Eq. 54 per block):
+            ``rho_blocks`` holds Eq. 39's gain for each. Default: one block of all outputs.
     Raises:
         DesignError: naming the failed condition: C not full row rank, [D E] not full column rank,
             rank(CE) != rank(E) (the matching condition), (A, C) not detectable, non-minimum phase
@@ -249,12 +260,14 @@ def design_reduced_order_smo(
     G2 = C @ G
     D2, E2 = G2[:, :q_d], G2[:, q_d:]
     rho1 = float(np.linalg.norm(A22 - A21 @ K, 2))
-    rho0 = float(np.linalg.norm(D2, 2) * gamma1 + np.linalg.norm(E2, 2) * gamma2 + W)
+    rho0 = float(_norm2(D2) * gamma1 + _norm2(E2) * gamma2 + W)
+    blocks = [list(range(p))] if blocks is None else [list(b) for b in blocks]
+    rho_blocks = np.array([_norm2(D2[b]) * gamma1 + _norm2(E2[b]) * gamma2 + W for b in blocks])
     # Eq. 50-53 with H1 = H3 = I, H2 = 0: M = pinv(C [D E])
     M = np.linalg.pinv(G2)
     return SMODesign(
         n=n, p=p, q_d=q_d, q_f=q_f, T_o=To, T_y=Ty, A11=A11, A12=A12, A21=A21, A22=A22, B1=B1, B2=B2, G0=G0,
-        L=L, K=K, A_z=A_z, P1=P1, P2=P2, P=P, Q1=Q1, T=T, zeros=zeros, rho0=rho0, rho1=rho1, M_d=M[:q_d], M_f=M[q_d:],
+        L=L, K=K, A_z=A_z, P1=P1, P2=P2, P=P, Q1=Q1, T=T, zeros=zeros, rho0=rho0, rho1=rho1, rho_blocks=rho_blocks, M_d=M[:q_d], M_f=M[q_d:],
         lipschitz=float(lipschitz), theorem1_margin=margin,
     )  # fmt: skip
 

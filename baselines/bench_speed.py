@@ -147,7 +147,7 @@ def bench_env(seconds: float, repeats: int, emit) -> None:
 def bench_policy(seconds: float, repeats: int, emit) -> None:
     import agents
     import swarm_env
-    from agents.quad_observer import QuadFullOrderSMO, QuadReducedOrderSMO
+    from agents.quad_observer import QuadReducedOrderSMO
 
     print("\n== policies: policy.act() per agent-step (recorded observations of paper_dual_fault / large_swarm) ==")
     print(f"{'policy':>20} {'2 followers [us]':>17} {'16 followers [us]':>18}")
@@ -184,11 +184,11 @@ def bench_policy(seconds: float, repeats: int, emit) -> None:
             cost[n] = 1e6 / _timed(work, seconds / 2, repeats)
         print(f"{name:>20} {cost[2]:>17.1f} {cost[16]:>18.1f}")
         emit(dict(bench="policy", policy=name, us_per_agent_step_2=cost[2], us_per_agent_step_16=cost[16]))
-    # the observers alone: reduced vs full order, one update per agent
+    # the observer alone, one update per agent
     print("observer update alone (SMO step, reconstruction, detection), per agent:")
     env, frames = recorded[16]
     p = env.params
-    for cls in (QuadReducedOrderSMO, QuadFullOrderSMO):
+    for cls in (QuadReducedOrderSMO,):
         for batch in (2, 64, 1024):
             ob = cls(p, env.sim.control_dt)
             ob.reset(batch)
@@ -201,8 +201,8 @@ def bench_policy(seconds: float, repeats: int, emit) -> None:
                 return batch
 
             us = 1e6 / _timed(work, seconds / 2, repeats)
-            print(f"{cls.order:>8} order, batch {batch:>3}: {us:6.2f} us per agent")
-            emit(dict(bench="observer", order=cls.order, batch=batch, us_per_agent=us))
+            print(f"  batch {batch:>4}: {us:6.2f} us per agent")
+            emit(dict(bench="observer", batch=batch, us_per_agent=us))
 
 
 def bench_vec(seconds: float, repeats: int, emit) -> None:

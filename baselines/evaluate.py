@@ -42,7 +42,7 @@ import numpy as np
 from ._cli import nonnegative_int, output_dir, positive_int
 
 DEFAULT_SCENARIOS = ("paper_single_fault", "paper_dual_fault", "random_faults", "severe_faults")
-DEFAULT_POLICIES = ("smo_ftc", "smo_ftc_full_order", "nominal", "pid", "oracle_ftc", "ppo", "ppo_residual")
+DEFAULT_POLICIES = ("smo_ftc", "nominal", "pid", "oracle_ftc", "ppo", "ppo_residual")
 TRACE_BEFORE_S, TRACE_AFTER_S = 2.0, 10.0
 """The window of the error-vs-time figures around each onset [s]."""
 BOOTSTRAP_RESAMPLES = 2000

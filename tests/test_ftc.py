@@ -155,6 +155,43 @@ def test_quadrotor_observer_design_conditions():
         design_reduced_order_smo(A, C_few, E=E)
 
 
+def test_observer_gains_are_the_designs_and_the_switching_term_reaches_and_keeps_its_layer():
+    """Eq. 39 per output block from the design (hand-checked for the velocity block), the layer in which the
+    sampled switching term is dead-beat, and the sliding motion: an estimate started 3 m/s off in the vertical
+    velocity falls by ``dt (a ||e|| + rho ||e||/(||e|| + delta))`` per step (a constant rate ``rho`` far outside the
+    layer, unlike a linear injection), reaches the layer within ``||e0|| / (dt rho)`` steps and stays in it."""
+    from agents.quad_observer import _linear_model
+
+    dt, a = 0.02, 10.0
+    ob = QuadReducedOrderSMO(P, dt)
+    dsg = quadrotor_smo_design(P)
+    np.testing.assert_allclose(ob.rho, dsg.rho_blocks)
+    _, _, C, D, E = _linear_model(P)
+    rho_v = np.linalg.norm((C @ D)[3:6], 2) * 2.0 + np.linalg.norm((C @ E)[3:6], 2) * 2.0 * P.max_thrust + 0.1
+    assert ob.rho[1] == pytest.approx(rho_v) and ob.rho[0] == ob.rho[2] == pytest.approx(0.1)
+    assert ob.rho[3] > 0.9 * dsg.rho0 and ob.rho.max() <= dsg.rho0 + 1e-9
+    np.testing.assert_allclose(ob.layer, dt * ob.rho / (1.0 - a * dt))
+    ob.reset(1)
+    y = np.zeros((1, 12))
+    y[0, 2] = -0.7
+    u = np.full((1, 4), P.mass * P.gravity / 4)
+    ob.update([0], y, u)
+    ob.y_hat[0, 5] += 3.0
+    rho, delta = ob.rho[1], ob.layer[1]
+    e, expect, inside = [], [], []
+    for k in range(40):
+        ob.update([0], y, u)
+        e.append(np.linalg.norm(ob.e[0, 3:6]))
+        inside.append(e[-1] <= delta)
+        if k:
+            expect.append(e[-2] * (1 - a * dt) - dt * rho * e[-2] / (e[-2] + delta))
+    np.testing.assert_allclose(e[1:], expect, atol=1e-9)
+    assert e[0] == pytest.approx(3.0) and e[0] > 5 * delta
+    first = inside.index(True)
+    assert first <= int(np.ceil(3.0 / (dt * rho))) and all(inside[first:])
+    assert e[-1] < 1e-9  # and then vanishes (the gain rho/(||e|| + delta) tends to the dead-beat one)
+
+
 def _fly(policy: str, scenario: str, seed: int = 0, **overrides):
     env = swarm_env.parallel_env(scenario, **overrides)
     pol = agents.make(policy, env)
@@ -217,7 +254,7 @@ def test_paper_dual_fault_both_faults_estimated_the_loss_isolated():
     lam = np.array([row["uav_0"]["diag"]["effectiveness_hat"] for row in log])
     det = np.array([row["uav_0"]["diag"]["fault_detected"] for row in log])
     assert np.abs(lam[t >= 37.0, 0] - 0.9).max() < 0.03
-    assert np.abs(lam[t >= 51.0, 3] - 1.05).max() < 0.03
+    assert np.abs(lam[t >= 51.0, 3] - 1.05).max() < 0.035  # the noise band of the 0.12 s filter, as the healthy ones
     assert np.abs(lam[t >= 1.0][:, [1, 2]] - 1.0).max() < 0.035
     # the 5 % over-effectiveness is estimated (above) but lies inside the band a detector for +-3 % motor gains and
     # +-20 % inertia must tolerate (3.5 % plus what the turns' inertia error explains): it is not flagged, and not
@@ -250,7 +287,7 @@ def test_smo_ftc_beats_the_uncompensated_cascade_and_survives_40_percent_loss():
 
 def test_policy_interface_and_diagnostics():
     env = swarm_env.parallel_env("random_faults", num_followers=3, param_uncertainty=True)
-    assert set(agents.CLASSICAL) == {"smo_ftc", "nominal", "pid", "oracle_ftc", "smo_ftc_full_order"}
+    assert set(agents.CLASSICAL) == {"smo_ftc", "nominal", "pid", "oracle_ftc"}
     assert set(agents.POLICIES) == {*agents.CLASSICAL, "ppo", "ppo_residual"}
     with pytest.raises(swarm_env.ConfigError, match=r"unknown policy 'smc'; valid policies are smo_ftc"):
         agents.make("smc", env)
@@ -269,7 +306,7 @@ def test_policy_interface_and_diagnostics():
                 assert v.shape == (4,) and v.dtype == np.float32 and np.all(np.abs(v) <= 1)
             act.update({a: np.zeros(4, np.float32) for a in env.agents if a not in act})
             obs, _, _, _, infos = env.step(act)
-        if name in ("smo_ftc", "smo_ftc_full_order", "oracle_ftc"):
+        if name in ("smo_ftc", "oracle_ftc"):
             d = pol.diagnostics()
             assert set(d) == set(env.possible_agents)
             for a in d:
