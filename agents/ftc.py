@@ -206,7 +206,10 @@ class SMOFTC(FTCCascade):
     """``agents.make("smo_ftc", env, observer_gains=ObserverGains(...), ...)``: the reference policy.
 
     The reduced-order SMO runs on every agent's measured state and applied command (both in the
-    observation); flagged motors are compensated with the estimated effectiveness.
+    observation); flagged motors are compensated with the observer's produced-thrust model ``lambda F + b``
+    (``QuadReducedOrderSMO.model``): the multiplicative reading of the estimate for a loss or gain, the additive one
+    for a bias, a fixed produced thrust for a motor that does not respond (stuck, float, hard-over: allocated
+    around), and an intermittent motor only while its fault shows.
     """
 
     name = "smo_ftc"
@@ -216,8 +219,7 @@ class SMOFTC(FTCCascade):
         o = split_observation(obs)
         lam, bias, det = self.observer.update(idx, obs[:, :12], applied_thrust(o, self.fmax))
         self.lam_hat[idx], self.bias_hat[idx], self.detected[idx] = lam, bias, det
-        # the estimate is the multiplicative form of f_hat; compensate with it (no separate bias)
-        return lam, np.zeros_like(bias), det
+        return self.observer.model
 
     def fault_estimates(self):
         return self.lam_hat, self.detected
@@ -228,6 +230,7 @@ class SMOFTC(FTCCascade):
                 "effectiveness_hat": self.lam_hat[i].copy(),
                 "bias_hat": self.bias_hat[i].copy(),
                 "fault_detected": self.detected[i].copy(),
+                "fault_kind": self.observer.kind[i].copy(),
                 "thrust_hat": self.observer.F[i].copy(),
                 "disturbance_hat": self.observer.phi_hat[i].copy(),
             }

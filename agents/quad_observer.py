@@ -34,9 +34,13 @@ import numpy as np
 
 from swarm_env.dynamics import rotation
 from swarm_env.errors import ConfigError
+from swarm_env.faults import BIAS, FLOAT, HARD_OVER, INTERMITTENT, LOE, OVER, STUCK
 from swarm_env.params import QuadParams
 
 from .smo import SMODesign, design_reduced_order_smo
+
+LAM_MIN = 0.2
+"""The lowest effectiveness an intermittent motor is compensated for (5x its command at most)."""
 
 # measured-state layout (rows of y), also the four blocks of the switching term: position 0-2, ground
 # velocity 3-5, Euler angles 6-8, body rates 9-11
@@ -133,7 +137,11 @@ class ObserverGains:
             (``SMODesign.rho_blocks``); its layer ``delta_b = dt rho_b / (1 - a dt)`` is the narrowest one in which the
             sampled smooth term ``rho e/(||e|| + delta)`` does not chatter (dead-beat inside: ``dt (a + rho/delta) =
             1``), so the discrete sliding band is reached and kept for every fault within the bound.
-        lpf_tau: time constant of the equivalent-injection low-pass filter [s].
+        lpf_tau: time constant of the equivalent-injection low-pass filter [s] (the estimate the detector and the
+            compensation use: a lagging estimate keeps the allocator trusting thrust a failing motor no longer has;
+            measured on ``severe_faults``, docs/observer.md).
+        report_tau: time constant [s] of the further smoothing of the reported effectiveness estimate
+            (``effectiveness_hat``, the metrics and figures); decisions do not wait for it.
         detect_threshold: the differential relative thrust error ``|d_i|`` (after the take-off trim) above which
             a motor is flagged faulty: the noise and unmodelled-dynamics margin.
         detect_hold_s: the CUSUM's alarm level ``h`` [s]: a motor is flagged once the integral of its excess
@@ -150,6 +158,20 @@ class ObserverGains:
             differential offset (its thrust-gain error, up to ``gain_uncertainty``) is averaged, then removed
             (a take-off trim); until ``t2`` the threshold is raised by ``gain_uncertainty`` instead. A fault
             already present in the window is partly taken for an offset (no scenario has one before 5 s).
+        id_window_s: time constant [s] of the exponentially weighted least-squares fit of a flagged motor's produced
+            thrust against its nominal thrust, ``z = lambda x + b``, restarted at each alarm.
+        id_settle_s: the fit starts this long [s] after the alarm (the estimate's own transient, about 2.5 filter
+            time constants, would otherwise read as a thrust that does not follow its command).
+        id_min_s: the fit's minimum data span [s] after an alarm before it is used.
+        excitation_min: the minimum standard deviation of the nominal thrust over the fit, relative to ``F_max``,
+            for the slope to mean anything (the command must have moved).
+        dead_slope: a flagged, excited motor whose fitted slope stays below this for ``dead_hold_s`` [s] does not
+            respond to its command: latched as stuck, float (produced thrust below 10 % of ``F_max``) or hard-over
+            (above 90 %) for the rest of the episode, and allocated around at its produced thrust.
+        intermittent_level_s: time constant [s] of the average of an intermittent motor's effectiveness over its
+            active spells (a motor raised twice is intermittent; each step its gate is read from the injection
+            through a one-step filter against the midpoint between 1 and that level, and it is compensated with the
+            level while the gate reads active, not at all otherwise).
 
     Detection (``docs/observer.md``): the relative thrust errors ``r_i = f_hat_i / F_i`` of the four motors are
     split into a common mode (a heavier vehicle or weaker battery scales every thrust alike) and a differential
@@ -163,19 +185,29 @@ class ObserverGains:
     fault_bound: float | None = None
     disturbance_bound: float = 2.0
     margin: float = 0.1
-    lpf_tau: float = 0.12
+    lpf_tau: float = 0.03
+    report_tau: float = 0.12
     detect_threshold: float = 0.035
     detect_hold_s: float = 0.005
     inertia_uncertainty: float = 0.2
     gain_uncertainty: float = 0.03
     common_tau: float = 1.0
     calibration_s: tuple[float, float] = (1.0, 4.0)
+    id_window_s: float = 1.0
+    id_settle_s: float = 0.3
+    id_min_s: float = 0.3
+    excitation_min: float = 0.1
+    dead_slope: float = 0.25
+    dead_hold_s: float = 0.1
+    intermittent_level_s: float = 0.3
 
 
 @nb.njit(cache=True)
 def _observer_kernel(idx, Y, U, started, F, y_prev, y_hat, e_prev, v_prev, u_eq, f_hat, phi_hat, F_bar, over,
                      detected, common, thr_dyn, age, offset, model, JM, a_gain, a_inj, rho, delta, alpha, decay, avg, dt,
-                     thr, hold, fmin, eps_j, Mtau, beta, k_cal0, k_cal1, thr_cal, lam_out, bias_out, det_out):  # fmt: skip
+                     thr, hold, fmin, eps_j, Mtau, beta, k_cal0, k_cal1, thr_cal, x_lpf, S, dead, dead_t, onsets, lam_rep, alpha_r, lam_lo, was_showing, beta_lo, alarm_t, settle, gam,
+                     s1_min, var_min, dead_slope, dead_hold, fmax, lam_out, bias_out, det_out, clam_out, cbias_out,
+                     act_out, kind_out):  # fmt: skip
     m, g, J, Jinv, mix, kd, kw = model
     rel = np.empty(4)
     srt = np.empty(4)
@@ -200,9 +232,15 @@ def _observer_kernel(idx, Y, U, started, F, y_prev, y_hat, e_prev, v_prev, u_eq,
                 v_prev[k, i] = 0.0
                 u_eq[k, i] = 0.0
         for i in range(4):
-            Fb[i] = u[i] + (F[k, i] - u[i]) * avg
+            # the nominal rotor: its speed (prop. to sqrt(F)) lags the command's first order (spin-up or spin-down
+            # time constant), thrust k_f w^2; exact over the step with the command held, and its interval average
+            sa = math.sqrt(max(u[i], 0.0))
+            sb = math.sqrt(max(F[k, i], 0.0)) - sa
+            r = 0 if sb < 0.0 else 1  # below the command: spinning up
+            Fb[i] = sa * sa + 2.0 * sa * sb * avg[r, 0] + sb * sb * avg[r, 1]
             F_bar[k, i] = Fb[i]
-            F[k, i] = u[i] + (F[k, i] - u[i]) * decay
+            s1 = sa + sb * decay[r]
+            F[k, i] = s1 * s1
         # prediction over the last interval: the known dynamics at the measured state (the reduced-order form)
         rb_rates_one(y_prev[k], Fb, m, g, J, Jinv, mix, kd, kw, rates, R)
         # the torque the inertia uncertainty can explain: eps_J / (1 - eps_J) |J omega_dot| per axis, at the
@@ -228,7 +266,8 @@ def _observer_kernel(idx, Y, U, started, F, y_prev, y_hat, e_prev, v_prev, u_eq,
                 v_prev[k, i] = rho[i] * e[i] / (nrm + delta[i])
         # equivalent injection with the boundary-layer correction, low-pass filtered
         for i in range(12):
-            u_eq[k, i] += alpha * (v_prev[k, i] + a_inj * e[i] - u_eq[k, i])
+            inj = v_prev[k, i] + a_inj * e[i]
+            u_eq[k, i] += alpha * (inj - u_eq[k, i])
             e_prev[k, i] = e[i]
             y_prev[k, i] = y[i]
         started[k] = True
@@ -276,8 +315,10 @@ def _observer_kernel(idx, Y, U, started, F, y_prev, y_hat, e_prev, v_prev, u_eq,
                 extra = thr_cal
             else:
                 lam /= 1.0 + offset[k, c]
-            lam_out[j, c] = lam
+            lam_rep[k, c] += alpha_r * (lam - lam_rep[k, c])
+            lam_out[j, c] = lam_rep[k, c]
             bias_out[j, c] = w[2 + c]
+            was = detected[k, c]
             # detection and isolation: a CUSUM of the excess over the threshold (Page's test), raised at ``hold``
             # (relative thrust x seconds), cleared when the sum is back at 0; capped at 6 hold, so a flagged fault
             # rides through a manoeuvre's raised threshold and an ended one (intermittent) clears within ~1 s
@@ -288,6 +329,95 @@ def _observer_kernel(idx, Y, U, started, F, y_prev, y_hat, e_prev, v_prev, u_eq,
             elif over[k, c] <= 0.0:
                 detected[k, c] = False
             det_out[j, c] = detected[k, c]
+            # the produced-thrust model lambda F + b of a flagged motor (docs/observer.md, "Fault kinds"): a weighted
+            # least-squares line through (x, z) since the alarm, x = LPF(F_bar) (filtered like the injection), z =
+            # LPF(produced) = x + f_hat, both without the common mode and the trim; a motor whose line stays flat while
+            # its command moves is not responding (stuck, float, hard-over) and is latched as such
+            scale = (1.0 + base) * ((1.0 + offset[k, c]) if a_k >= k_cal1 else 1.0)
+            x_lpf[k, c] += alpha * (Fb[c] - x_lpf[k, c])
+            xc = x_lpf[k, c] / scale
+            zc = (x_lpf[k, c] + w[2 + c]) / scale
+            if detected[k, c] and not was:
+                onsets[k, c] += 1
+                alarm_t[k, c] = 0.0
+                for i in range(6):
+                    S[k, c, i] = 0.0
+            if detected[k, c]:
+                alarm_t[k, c] += dt
+            if dead[k, c] or (detected[k, c] and alarm_t[k, c] > settle):  # after the estimate's transient
+                S[k, c, 0] += gam * (1.0 - S[k, c, 0])
+                S[k, c, 1] += gam * (xc - S[k, c, 1])
+                S[k, c, 2] += gam * (zc - S[k, c, 2])
+                S[k, c, 3] += gam * (xc * xc - S[k, c, 3])
+                S[k, c, 4] += gam * (xc * zc - S[k, c, 4])
+                S[k, c, 5] += gam * (zc * zc - S[k, c, 5])
+            s1 = S[k, c, 0]
+            fitted = s1 >= s1_min
+            excited = False
+            still = False
+            sse_mult = 0.0
+            sse_add = 0.0
+            if fitted:
+                mx, mz = S[k, c, 1] / s1, S[k, c, 2] / s1
+                vx = S[k, c, 3] / s1 - mx * mx
+                excited = vx >= var_min
+                if excited:
+                    # the produced thrust stays put while the command moves: its spread (line or not) is a small
+                    # fraction of the command's
+                    still = S[k, c, 5] / s1 - mz * mz < dead_slope * dead_slope * vx
+                    sse_mult = S[k, c, 5] / s1 - (S[k, c, 4] / s1) ** 2 / max(S[k, c, 3] / s1, 1e-12)
+                    sse_add = (S[k, c, 5] - 2.0 * S[k, c, 4] + S[k, c, 3]) / s1 - (mz - mx) ** 2
+            if detected[k, c] and excited and still:
+                dead_t[k, c] += dt
+            else:
+                dead_t[k, c] = max(dead_t[k, c] - dt, 0.0)
+            if dead_t[k, c] >= dead_hold:
+                dead[k, c] = True
+            # what compensation uses, and the kind reported
+            kind = 0
+            # an intermittent motor (raised twice): its gate, read each step against the midpoint between healthy and
+            # its faulty level, that level averaged over its active spells
+            showing = detected[k, c] and dev > thr
+            if onsets[k, c] < 2:
+                if showing:
+                    lam_lo[k, c] = lam if was_showing[k, c] == 0 else lam_lo[k, c] + beta_lo * (lam - lam_lo[k, c])
+            gate = False
+            if onsets[k, c] >= 2 and not dead[k, c]:
+                gate = lam < 0.5 * (1.0 + lam_lo[k, c])
+                if gate:
+                    lam_lo[k, c] += beta_lo * (lam - lam_lo[k, c])
+            was_showing[k, c] = 1 if showing else 0
+            if onsets[k, c] >= 2 and not dead[k, c]:
+                clam_out[j, c] = max(lam_lo[k, c], LAM_MIN) if gate else 1.0
+                cbias_out[j, c] = 0.0
+                act_out[j, c] = gate
+                kind = INTERMITTENT
+            elif dead[k, c]:
+                clam_out[j, c] = 0.0
+                cbias_out[j, c] = max(zc, 0.0)
+                act_out[j, c] = True
+                kind = FLOAT if zc < 0.1 * fmax else (HARD_OVER if zc > 0.9 * fmax else STUCK)
+            elif detected[k, c]:
+                bias_kind = excited and sse_add < sse_mult
+                if bias_kind:  # an offset, not a gain: lambda = 1, b at the current operating point
+                    clam_out[j, c] = 1.0
+                    cbias_out[j, c] = zc - xc
+                else:
+                    clam_out[j, c] = lam
+                    cbias_out[j, c] = 0.0
+                # compensated only while the fault shows (an intermittent motor's healthy spells are not)
+                act_out[j, c] = dev > thr
+                if onsets[k, c] >= 2:
+                    kind = INTERMITTENT
+                elif bias_kind:
+                    kind = BIAS
+                else:
+                    kind = LOE if lam < 1.0 else OVER
+            else:
+                clam_out[j, c] = 1.0
+                cbias_out[j, c] = 0.0
+                act_out[j, c] = False
+            kind_out[j, c] = kind
         age[k] += 1
 
 
@@ -311,6 +441,16 @@ class QuadReducedOrderSMO:
         "thr_dyn",
         "age",
         "offset",
+        "x_lpf",
+        "S",
+        "dead",
+        "dead_t",
+        "onsets",
+        "lam_rep",
+        "lam_lo",
+        "was_showing",
+        "alarm_t",
+        "kind",
     )
 
 
@@ -323,22 +463,27 @@ class QuadReducedOrderSMO:
         if not 0.0 <= g.a * dt < 1.0:
             raise ConfigError(f"ObserverGains.a = {g.a} with dt = {dt} s: need 0 <= a dt < 1 (a < {1.0 / dt:g} /s)")
         self.design = quadrotor_smo_design(params, g.fault_bound, g.disturbance_bound, g.margin)
-        wm = params.motor_bandwidth
-        self._decay = math.exp(-wm * dt)
-        # average of the first-order response over a step: F_bar = u + (F0 - u) * avg
-        self._avg = (1.0 - self._decay) / (wm * dt)
+        # the rotor-speed lag over a step, spinning up (row 0) and down (row 1): sqrt(F) = a + b e^(-t/tau), so
+        # F(dt) = (a + b e^(-dt/tau))^2 and the interval average a^2 + 2 a b m1 + b^2 m2 (m1, m2 below)
+        taus = np.array([params.spin_up_time_constant, params.spin_down_time_constant])
+        self._decay = np.exp(-dt / taus)
+        self._avg = np.stack([(1.0 - self._decay) * taus / dt, (1.0 - self._decay**2) * taus / (2.0 * dt)], axis=1)
         # Eq. 39 per block from the design, and the layer in which the sampled switching term is dead-beat
         self.rho = self.design.rho_blocks.copy()
         self.layer = dt * self.rho / (1.0 - g.a * dt)
         self._rho = np.repeat(self.rho, 3)
         self._delta = np.repeat(self.layer, 3)
         self._alpha = dt / (g.lpf_tau + dt)
+        self._alpha_r = dt / (g.report_tau + dt)
         self._model = _model_arrays(params)
         self._JM = np.linalg.solve(params.inertia_matrix(), params.mixer()[1:])
         self._Mtau = np.ascontiguousarray(params.mixer_inverse()[:, 1:])  # torques -> motor thrusts (4, 3)
         self._beta = dt / (g.common_tau + dt)
         self._eps_j = g.inertia_uncertainty / (1.0 - g.inertia_uncertainty)
         self._k_cal = tuple(int(round(t / dt)) for t in g.calibration_s)
+        self._gam = dt / (g.id_window_s + dt)
+        self._beta_lo = dt / (g.intermittent_level_s + dt)
+        self._s1_min = 1.0 - (1.0 - self._gam) ** max(1, int(round(g.id_min_s / dt)))
         # error dynamics de = -a e + E f + D Phi - v, so E f + D Phi = v + a e where e is steady (the boundary-layer
         # correction of the equivalent injection)
         self._a_inj = g.a if self.correct else 0.0
@@ -361,24 +506,44 @@ class QuadReducedOrderSMO:
         self.thr_dyn = np.zeros((n, 3))  # low-passed J omega_dot of the model [N m]
         self.age = np.zeros(n, dtype=np.int64)  # observer steps since the slot's start
         self.offset = np.zeros((n, 4))  # each motor's take-off trim (relative)
+        self.x_lpf = np.zeros((n, 4))  # LPF(F_bar), the regressor of the produced-thrust line [N]
+        self.S = np.zeros((n, 4, 6))  # its weighted moments since the alarm: 1, x, z, x^2, x z, z^2
+        self.dead = np.zeros((n, 4), dtype=np.bool_)  # latched: not responding to its command
+        self.dead_t = np.zeros((n, 4))  # evidence for it [s]
+        self.onsets = np.zeros((n, 4), dtype=np.int64)  # alarms raised so far (2 or more: intermittent)
+        self.alarm_t = np.zeros((n, 4))  # time since the current alarm was raised [s]
+        self.lam_rep = np.ones((n, 4))  # the reported (smoothed) effectiveness estimate
+        self.lam_lo = np.ones((n, 4))  # an intermittent motor's effectiveness in its active spells
+        self.was_showing = np.zeros((n, 4), dtype=np.int64)
+        self.kind = np.zeros((n, 4), dtype=np.int64)  # the fault kind reported (swarm_env.FAULT_KINDS codes)
 
     def update(self, idx, y, u_applied):
         """Process the measurements ``y`` (k, 12) of agents ``idx`` taken after the commands ``u_applied``
         (k, 4) [N] were held over the last control step.
 
         Returns ``(effectiveness_hat, bias_hat [N], detected)``, each (k, 4): ``f_hat`` in multiplicative
-        (``1 + f_hat / F``) and additive form, and the detection/isolation flags.
+        (``1 + f_hat / F``) and additive form, and the detection/isolation flags. The produced-thrust model for
+        compensation, ``(lambda, b, compensate)`` (k, 4) each, is left in ``self.model``, and the fault kind of
+        every motor (``swarm_env.FAULT_KINDS`` codes, 0 while not flagged) in ``self.kind``.
         """
         idx = np.asarray(idx, dtype=np.int64)
         k = len(idx)
         lam, bias, det = np.empty((k, 4)), np.empty((k, 4)), np.empty((k, 4), dtype=np.bool_)
+        clam, cbias, act = np.empty((k, 4)), np.empty((k, 4)), np.empty((k, 4), dtype=np.bool_)
+        kind = np.empty((k, 4), dtype=np.int64)
         g = self.gains
-        fmin = 0.05 * self.params.max_thrust
+        fmax = self.params.max_thrust
+        fmin = 0.05 * fmax
         _observer_kernel(idx, np.ascontiguousarray(y, dtype=float), np.ascontiguousarray(u_applied, dtype=float),
                          self.started, self.F, self.y_prev, self.y_hat, self.e, self.v, self.u_eq,
                          self.f_hat, self.phi_hat, self.F_bar, self.over, self.detected, self.common, self.thr_dyn,
                          self.age, self.offset, self._model, self._JM, g.a, self._a_inj, self._rho, self._delta,
                          self._alpha, self._decay, self._avg, self.dt, g.detect_threshold, g.detect_hold_s, fmin,
-                         self._eps_j, self._Mtau, self._beta, self._k_cal[0], self._k_cal[1], g.gain_uncertainty, lam,
-                         bias, det)  # fmt: skip
+                         self._eps_j, self._Mtau, self._beta, self._k_cal[0], self._k_cal[1], g.gain_uncertainty,
+                         self.x_lpf, self.S, self.dead, self.dead_t, self.onsets, self.lam_rep, self._alpha_r, self.lam_lo, self.was_showing,
+                         self._beta_lo, self.alarm_t, g.id_settle_s, self._gam, self._s1_min,
+                         (g.excitation_min * fmax) ** 2, g.dead_slope, g.dead_hold_s, fmax, lam, bias, det, clam, cbias,
+                         act, kind)  # fmt: skip
+        self.kind[idx] = kind
+        self.model = (clam, cbias, act)
         return lam, bias, det
