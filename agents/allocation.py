@@ -47,11 +47,10 @@ def allocate_one(thrust, mx, my, mz, Minv, lo, hi, out):
 
     Priorities: attitude (roll, pitch), then altitude (collective thrust), then yaw. First the thrust and
     roll/pitch torques are met exactly and the yaw torque is the value closest to the request along the
-    mixer's one remaining direction. If no yaw torque makes that feasible, the thrusts are split into the
-    mean ``T / 4`` and the torque differentials ``D_rp`` and ``D_y`` (each sums to zero): the yaw part is
-    scaled by the largest ``s in [0, 1]`` for which some mean fits every motor's range, roll/pitch by the
-    largest feasible ``k`` if they alone do not fit, and the mean is moved into the feasible range (both
-    searches bisect a concave feasibility margin).
+    mixer's one remaining direction. If no yaw torque makes that feasible, yaw is given up (left free: a motor
+    pinned at its fault, or a weak one, then sets it), roll/pitch are scaled by the largest feasible ``k`` if they
+    do not fit even so (a bisection on a concave margin), and the collective thrust is the nearest to the request
+    that remains.
     """
     # 1) collective thrust and roll/pitch torques exactly, the yaw torque as close as the limits allow:
     #    F(t) = Minv [T, Mx, My, 0] + Minv[:, 3] t, one free direction t (the yaw torque)
@@ -68,53 +67,56 @@ def allocate_one(thrust, mx, my, mz, Minv, lo, hi, out):
             f = Minv[i, 0] * thrust + Minv[i, 1] * mx + Minv[i, 2] * my + Minv[i, 3] * t
             out[i] = min(max(f, lo[i]), hi[i])
         return SAT_YAW if t != mz else SAT_NONE
-    # 2) infeasible: keep the attitude torques, give up yaw and then altitude
+    # 2) infeasible: keep the attitude torques, give up yaw (free, not zero: a motor pinned at its fault, or a weak
+    #    one, leaves yaw to whatever keeps the others in range) and then altitude. With F_i = m + k D_rp,i + y_i t
+    #    (mean m, yaw parameter t, y_i = +-c the mixer's yaw column), u = m + c t is shared by the motors with
+    #    y_i > 0 and w = m - c t by the others: each group's limits give an interval, the roll/pitch scale k is the
+    #    largest for which both are non-empty, m is the closest to T/4 of the reachable (u + w)/2, and t the closest
+    #    to the request that m leaves.
     drp = np.empty(4)
-    dy = np.empty(4)
     for i in range(4):
         drp[i] = Minv[i, 1] * mx + Minv[i, 2] * my
-        dy[i] = Minv[i, 3] * mz
-    k, s = 1.0, 1.0
-    if _margin(drp, dy, 1.0, 1.0, lo, hi) < 0.0:
-        if _margin(drp, dy, 1.0, 0.0, lo, hi) < 0.0:
-            s = 0.0
-            a, b = 0.0, 1.0
-            for _ in range(30):
-                mid = 0.5 * (a + b)
-                if _margin(drp, dy, mid, 0.0, lo, hi) >= 0.0:
-                    a = mid
-                else:
-                    b = mid
-            k = a
-        else:
-            a, b = 0.0, 1.0
-            for _ in range(30):
-                mid = 0.5 * (a + b)
-                if _margin(drp, dy, 1.0, mid, lo, hi) >= 0.0:
-                    a = mid
-                else:
-                    b = mid
-            s = a
-    m_lo, m_hi = -1e300, 1e300
+    k = 1.0
+    if _margin(drp, Minv, 1.0, lo, hi) < 0.0:
+        a, b = 0.0, 1.0
+        for _ in range(30):
+            mid = 0.5 * (a + b)
+            if _margin(drp, Minv, mid, lo, hi) >= 0.0:
+                a = mid
+            else:
+                b = mid
+        k = a
+    u_lo, u_hi, w_lo, w_hi = _groups(drp, Minv, k, lo, hi)
+    u_hi, w_hi = max(u_hi, u_lo), max(w_hi, w_lo)  # (k = 0 still infeasible: the nearest point)
+    m = min(max(thrust * 0.25, 0.5 * (u_lo + w_lo)), 0.5 * (u_hi + w_hi))
+    c = abs(Minv[0, 3])
+    t_lo = max(u_lo - m, m - w_hi) / c
+    t_hi = min(u_hi - m, m - w_lo) / c
+    t = min(max(mz, t_lo), max(t_lo, t_hi))
     for i in range(4):
-        out[i] = k * drp[i] + s * dy[i]
-        m_lo = max(m_lo, lo[i] - out[i])
-        m_hi = min(m_hi, hi[i] - out[i])
-    mean = min(max(thrust * 0.25, m_lo), max(m_lo, m_hi))
-    for i in range(4):
-        out[i] = min(max(mean + out[i], lo[i]), hi[i])
+        out[i] = min(max(m + k * drp[i] + Minv[i, 3] * t, lo[i]), hi[i])
     return SAT_ALL
 
 
 @nb.njit(cache=True)
-def _margin(drp, dy, k, s, lo, hi):
-    """Width of the range of means that keeps every motor in its limits (negative: infeasible)."""
-    m_lo, m_hi = -1e300, 1e300
+def _groups(drp, Minv, k, lo, hi):
+    """The intervals of ``u = m + c t`` (motors with a positive yaw column) and ``w = m - c t`` (the others) that
+    keep every motor in its limits at roll/pitch scale ``k``."""
+    u_lo, u_hi, w_lo, w_hi = -1e300, 1e300, -1e300, 1e300
     for i in range(4):
-        d = k * drp[i] + s * dy[i]
-        m_lo = max(m_lo, lo[i] - d)
-        m_hi = min(m_hi, hi[i] - d)
-    return m_hi - m_lo
+        a, b = lo[i] - k * drp[i], hi[i] - k * drp[i]
+        if Minv[i, 3] > 0.0:
+            u_lo, u_hi = max(u_lo, a), min(u_hi, b)
+        else:
+            w_lo, w_hi = max(w_lo, a), min(w_hi, b)
+    return u_lo, u_hi, w_lo, w_hi
+
+
+@nb.njit(cache=True)
+def _margin(drp, Minv, k, lo, hi):
+    """The narrower of the two group intervals at roll/pitch scale ``k`` (negative: infeasible); concave in k."""
+    u_lo, u_hi, w_lo, w_hi = _groups(drp, Minv, k, lo, hi)
+    return min(u_hi - u_lo, w_hi - w_lo)
 
 
 def tilt_thrust_from_acceleration(acc, yaw, params: QuadParams, max_tilt: float):

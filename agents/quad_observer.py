@@ -198,7 +198,7 @@ class ObserverGains:
     id_min_s: float = 0.3
     excitation_min: float = 0.1
     dead_slope: float = 0.25
-    dead_hold_s: float = 0.1
+    dead_hold_s: float = 0.04
     intermittent_level_s: float = 0.3
 
 
@@ -367,7 +367,10 @@ def _observer_kernel(idx, Y, U, started, F, y_prev, y_hat, e_prev, v_prev, u_eq,
                     still = S[k, c, 5] / s1 - mz * mz < dead_slope * dead_slope * vx
                     sse_mult = S[k, c, 5] / s1 - (S[k, c, 4] / s1) ** 2 / max(S[k, c, 3] / s1, 1e-12)
                     sse_add = (S[k, c, 5] - 2.0 * S[k, c, 4] + S[k, c, 3]) / s1 - (mz - mx) ** 2
-            if detected[k, c] and excited and still:
+            # no effectiveness gives thrust from a command at zero: a motor producing it while its command sits there
+            # (the compensation drove it down) is not responding either (hard-over, stuck high)
+            idle = xc < 0.05 * fmax and zc > 0.2 * fmax
+            if detected[k, c] and ((excited and still) or idle):
                 dead_t[k, c] += dt
             else:
                 dead_t[k, c] = max(dead_t[k, c] - dt, 0.0)
