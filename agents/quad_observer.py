@@ -168,8 +168,10 @@ class ObserverGains:
         dead_slope: a flagged, excited motor whose fitted slope stays below this for ``dead_hold_s`` [s] does not
             respond to its command: latched as stuck, float (produced thrust below 10 % of ``F_max``) or hard-over
             (above 90 %) for the rest of the episode, and allocated around at its produced thrust.
+        intermittent_calm_s: a motor raised again after looking healthy (``|d_i|`` below half the threshold) for at
+            least this long [s] since its last alarm is intermittent.
         intermittent_level_s: time constant [s] of the average of an intermittent motor's effectiveness over its
-            active spells (a motor raised twice is intermittent; each step its gate is read from the injection
+            active spells ( each step its gate is read from the injection
             through a one-step filter against the midpoint between 1 and that level, and it is compensated with the
             level while the gate reads active, not at all otherwise).
 
@@ -200,12 +202,13 @@ class ObserverGains:
     dead_slope: float = 0.25
     dead_hold_s: float = 0.04
     intermittent_level_s: float = 0.3
+    intermittent_calm_s: float = 0.2
 
 
 @nb.njit(cache=True)
 def _observer_kernel(idx, Y, U, started, F, y_prev, y_hat, e_prev, v_prev, u_eq, f_hat, phi_hat, F_bar, over,
                      detected, common, thr_dyn, age, offset, model, JM, a_gain, a_inj, rho, delta, alpha, decay, avg, dt,
-                     thr, hold, fmin, eps_j, Mtau, beta, k_cal0, k_cal1, thr_cal, x_lpf, S, dead, dead_t, onsets, lam_rep, alpha_r, lam_lo, was_showing, beta_lo, alarm_t, settle, gam,
+                     thr, hold, fmin, eps_j, Mtau, beta, k_cal0, k_cal1, thr_cal, x_lpf, S, dead, dead_t, onsets, shape, recur, calm_t, calm_s, lam_rep, alpha_r, lam_lo, was_showing, beta_lo, alarm_t, settle, gam,
                      s1_min, var_min, dead_slope, dead_hold, fmax, lam_out, bias_out, det_out, clam_out, cbias_out,
                      act_out, kind_out):  # fmt: skip
     m, g, J, Jinv, mix, kd, kw = model
@@ -330,15 +333,22 @@ def _observer_kernel(idx, Y, U, started, F, y_prev, y_hat, e_prev, v_prev, u_eq,
                 detected[k, c] = False
             det_out[j, c] = detected[k, c]
             # the produced-thrust model lambda F + b of a flagged motor (docs/observer.md, "Fault kinds"): a weighted
-            # least-squares line through (x, z) since the alarm, x = LPF(F_bar) (filtered like the injection), z =
-            # LPF(produced) = x + f_hat, both without the common mode and the trim; a motor whose line stays flat while
-            # its command moves is not responding (stuck, float, hard-over) and is latched as such
+            # least-squares line through (x, z) since the alarm (after its transient), x = LPF(F_bar) (filtered like
+            # the injection), z = LPF(produced) = x + f_hat in the frame of the healthy motors (common mode and trim
+            # removed, so z / x is the motor's own effectiveness); a motor whose z stays put while its command moves
+            # is not responding (stuck, float, hard-over) and is latched as such
             scale = (1.0 + base) * ((1.0 + offset[k, c]) if a_k >= k_cal1 else 1.0)
             x_lpf[k, c] += alpha * (Fb[c] - x_lpf[k, c])
-            xc = x_lpf[k, c] / scale
+            xc = x_lpf[k, c]  # a healthy motor's produced thrust in that frame (lambda = (1 + r) / scale = z / x)
             zc = (x_lpf[k, c] + w[2 + c]) / scale
+            if not detected[k, c] and dev < 0.5 * thr:
+                calm_t[k, c] += dt  # looked healthy since the last alarm (an intermittent fault's healthy spell)
             if detected[k, c] and not was:
+                if onsets[k, c] > 0 and calm_t[k, c] >= calm_s:
+                    recur[k, c] += 1
+                calm_t[k, c] = 0.0
                 onsets[k, c] += 1
+                shape[k, c] = 0
                 alarm_t[k, c] = 0.0
                 for i in range(6):
                     S[k, c, i] = 0.0
@@ -378,19 +388,19 @@ def _observer_kernel(idx, Y, U, started, F, y_prev, y_hat, e_prev, v_prev, u_eq,
                 dead[k, c] = True
             # what compensation uses, and the kind reported
             kind = 0
-            # an intermittent motor (raised twice): its gate, read each step against the midpoint between healthy and
+            # an intermittent motor (raised again after a healthy spell): its gate, read each step against the midpoint between healthy and
             # its faulty level, that level averaged over its active spells
             showing = detected[k, c] and dev > thr
-            if onsets[k, c] < 2:
+            if recur[k, c] < 1:
                 if showing:
                     lam_lo[k, c] = lam if was_showing[k, c] == 0 else lam_lo[k, c] + beta_lo * (lam - lam_lo[k, c])
             gate = False
-            if onsets[k, c] >= 2 and not dead[k, c]:
+            if recur[k, c] >= 1 and not dead[k, c]:
                 gate = lam < 0.5 * (1.0 + lam_lo[k, c])
                 if gate:
                     lam_lo[k, c] += beta_lo * (lam - lam_lo[k, c])
             was_showing[k, c] = 1 if showing else 0
-            if onsets[k, c] >= 2 and not dead[k, c]:
+            if recur[k, c] >= 1 and not dead[k, c]:
                 clam_out[j, c] = max(lam_lo[k, c], LAM_MIN) if gate else 1.0
                 cbias_out[j, c] = 0.0
                 act_out[j, c] = gate
@@ -401,7 +411,9 @@ def _observer_kernel(idx, Y, U, started, F, y_prev, y_hat, e_prev, v_prev, u_eq,
                 act_out[j, c] = True
                 kind = FLOAT if zc < 0.1 * fmax else (HARD_OVER if zc > 0.9 * fmax else STUCK)
             elif detected[k, c]:
-                bias_kind = excited and sse_add < sse_mult
+                if excited:  # the fit tells an offset from a gain only while the command moves; kept until it moves again
+                    shape[k, c] = 2 if sse_add < sse_mult else 1
+                bias_kind = shape[k, c] == 2
                 if bias_kind:  # an offset, not a gain: lambda = 1, b at the current operating point
                     clam_out[j, c] = 1.0
                     cbias_out[j, c] = zc - xc
@@ -410,7 +422,7 @@ def _observer_kernel(idx, Y, U, started, F, y_prev, y_hat, e_prev, v_prev, u_eq,
                     cbias_out[j, c] = 0.0
                 # compensated only while the fault shows (an intermittent motor's healthy spells are not)
                 act_out[j, c] = dev > thr
-                if onsets[k, c] >= 2:
+                if recur[k, c] >= 1:
                     kind = INTERMITTENT
                 elif bias_kind:
                     kind = BIAS
@@ -449,6 +461,9 @@ class QuadReducedOrderSMO:
         "dead",
         "dead_t",
         "onsets",
+        "shape",
+        "recur",
+        "calm_t",
         "lam_rep",
         "lam_lo",
         "was_showing",
@@ -513,7 +528,10 @@ class QuadReducedOrderSMO:
         self.S = np.zeros((n, 4, 6))  # its weighted moments since the alarm: 1, x, z, x^2, x z, z^2
         self.dead = np.zeros((n, 4), dtype=np.bool_)  # latched: not responding to its command
         self.dead_t = np.zeros((n, 4))  # evidence for it [s]
-        self.onsets = np.zeros((n, 4), dtype=np.int64)  # alarms raised so far (2 or more: intermittent)
+        self.onsets = np.zeros((n, 4), dtype=np.int64)  # alarms raised so far
+        self.shape = np.zeros((n, 4), dtype=np.int64)  # the current alarm's fit: 0 undecided, 1 a gain, 2 an offset
+        self.recur = np.zeros((n, 4), dtype=np.int64)  # alarms raised again after a healthy spell (intermittent)
+        self.calm_t = np.zeros((n, 4))  # time looking healthy since the last alarm [s]
         self.alarm_t = np.zeros((n, 4))  # time since the current alarm was raised [s]
         self.lam_rep = np.ones((n, 4))  # the reported (smoothed) effectiveness estimate
         self.lam_lo = np.ones((n, 4))  # an intermittent motor's effectiveness in its active spells
@@ -543,7 +561,7 @@ class QuadReducedOrderSMO:
                          self.age, self.offset, self._model, self._JM, g.a, self._a_inj, self._rho, self._delta,
                          self._alpha, self._decay, self._avg, self.dt, g.detect_threshold, g.detect_hold_s, fmin,
                          self._eps_j, self._Mtau, self._beta, self._k_cal[0], self._k_cal[1], g.gain_uncertainty,
-                         self.x_lpf, self.S, self.dead, self.dead_t, self.onsets, self.lam_rep, self._alpha_r, self.lam_lo, self.was_showing,
+                         self.x_lpf, self.S, self.dead, self.dead_t, self.onsets, self.shape, self.recur, self.calm_t, g.intermittent_calm_s, self.lam_rep, self._alpha_r, self.lam_lo, self.was_showing,
                          self._beta_lo, self.alarm_t, g.id_settle_s, self._gam, self._s1_min,
                          (g.excitation_min * fmax) ** 2, g.dead_slope, g.dead_hold_s, fmax, lam, bias, det, clam, cbias,
                          act, kind)  # fmt: skip
