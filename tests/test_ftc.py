@@ -126,6 +126,28 @@ def test_allocation_meets_the_wrench_and_keeps_priorities():
     np.testing.assert_allclose((M @ out)[1:3], [0.1, 0.0], atol=1e-9)
 
 
+def test_allocation_leaves_yaw_free_around_a_pinned_motor():
+    """A rear motor stuck at 5.5 N and a request for 8 N: roll/pitch need the front at 5.5 N too, so 11 N is the
+    least collective thrust with the attitude kept; yaw is left to what that gives (forcing zero yaw torque would
+    have put every motor at 5.5 N, 22 N: the vehicle climbs away)."""
+    Minv, M = P.mixer_inverse(), P.mixer()
+    lo, hi = np.zeros(4), np.full(4, P.max_thrust)
+    lo[0] = hi[0] = 5.5
+    out = np.empty(4)
+    assert allocate_one(8.0, 0.0, 0.0, 0.0, Minv, lo, hi, out) == SAT_ALL
+    w = M @ out
+    assert w[0] == pytest.approx(11.0, abs=1e-9)
+    np.testing.assert_allclose(w[1:3], 0.0, atol=1e-9)
+    np.testing.assert_allclose(out, [5.5, 5.5, 0.0, 0.0], atol=1e-9)
+    # a weak left motor (at most 1 N) and a large roll request: roll scaled, thrust and yaw as near as they can be
+    lo, hi = np.zeros(4), np.full(4, P.max_thrust)
+    hi[2] = 1.0
+    assert allocate_one(P.weight, 3.0, 0.0, 0.0, Minv, lo, hi, out) == SAT_ALL
+    assert np.all(out >= lo - 1e-12) and np.all(out <= hi + 1e-12)
+    w = M @ out
+    assert 0.0 < w[1] < 3.0 and w[2] == pytest.approx(0.0, abs=1e-9)
+
+
 def test_compensation_restores_the_desired_thrust():
     F_des = np.array([[3.0, 3.5, 3.4, 3.2]])
     lam = np.array([[0.6, 1.0, 1.05, 1.0]])
@@ -190,6 +212,90 @@ def test_observer_gains_are_the_designs_and_the_switching_term_reaches_and_keeps
     first = inside.index(True)
     assert first <= int(np.ceil(3.0 / (dt * rho))) and all(inside[first:])
     assert e[-1] < 1e-9  # and then vanishes (the gain rho/(||e|| + delta) tends to the dead-beat one)
+
+
+def test_observer_motor_model_is_the_nominal_rotor_lag():
+    """``z1``: the rotor speed lags its command first order (spin-up and spin-down time constants), thrust
+    ``k_f w^2``, so ``sqrt(F)`` is first order: after one step from 1 N towards (5, 1, 5, 0.2) N the observer's
+    thrusts and their interval averages match the closed form and a fine quadrature."""
+    import dataclasses
+
+    params = dataclasses.replace(P, spin_down_time_constant=0.12)
+    dt = 0.02
+    ob = QuadReducedOrderSMO(params, dt)
+    ob.reset(1)
+    y = np.zeros((1, 12))
+    y[0, 2] = -0.7
+    ob.update([0], y, np.full((1, 4), 1.0))
+    u = np.array([[5.0, 1.0, 5.0, 0.2]])
+    ob.update([0], y, u)
+    tau = np.where(u[0] > 1.0, params.spin_up_time_constant, params.spin_down_time_constant)
+    t = np.linspace(0.0, dt, 20001)
+    s = np.sqrt(u[0])[:, None] + (1.0 - np.sqrt(u[0]))[:, None] * np.exp(-t[None, :] / tau[:, None])
+    np.testing.assert_allclose(ob.F[0], s[:, -1] ** 2, rtol=1e-12)
+    np.testing.assert_allclose(ob.F_bar[0], np.trapezoid(s**2, t, axis=1) / dt, rtol=1e-8)
+    assert ob.F[0, 1] == pytest.approx(1.0)  # held
+
+
+def _kind_run(kind: str, magnitude=None, seed: int = 0):
+    """The rear motor of uav_0 faulty from 10 s in the random_faults formation (its noise, turbulence, parameter
+    uncertainty); per step: time, reported kind, compensation model and flag, truth, other motors flagged."""
+    env = swarm_env.parallel_env("random_faults", faults=(FaultSpec(0, "rear", kind, 10.0, magnitude),),
+                                 episode_seconds=20.0)  # fmt: skip
+    pol = agents.make("smo_ftc", env)
+    obs, infos = env.reset(seed=seed)
+    pol.reset(seed=seed)
+    rows = []
+    while env.agents:
+        obs, _, _, _, infos = env.step(pol.act(obs, infos))
+        if "uav_0" not in infos:
+            break
+        i = pol.index["uav_0"]
+        lam, bias, act = pol.observer.model
+        info = infos["uav_0"]
+        rows.append((info["time_s"], pol.diagnostics()["uav_0"]["fault_kind"][0], lam[i, 0], bias[i, 0], act[i, 0],
+                     info["fault_effectiveness"][0], info["fault_bias"][0], pol.detected[i, 1:].any(), info["status"]))
+    return {k: np.array(v) for k, v in zip(("t", "kind", "lam", "bias", "act", "lam_true", "bias_true", "others",
+                                            "status"), zip(*rows))}  # fmt: skip
+
+
+@pytest.mark.parametrize("kind, magnitude, expect", [
+    ("loss_of_effectiveness", 0.7, "loss_of_effectiveness"),
+    ("bias", -0.5, "bias"),
+    ("stuck", None, "stuck"),
+])  # fmt: skip
+def test_fault_kinds_are_recognised_and_compensated(kind, magnitude, expect):
+    """Each kind reported in ``diagnostics()["fault_kind"]`` by the end, with the produced-thrust model that
+    compensation uses close to the truth (``lambda F + b``), no healthy motor flagged, the vehicle flying on."""
+    r = _kind_run(kind, magnitude)
+    assert r["status"][-1] == 0 and r["t"][-1] == pytest.approx(20.0)
+    assert swarm_env.FAULT_KINDS[r["kind"][-1]] == expect
+    assert r["lam"][-1] == pytest.approx(r["lam_true"][-1], abs=0.05)
+    assert r["bias"][-1] == pytest.approx(r["bias_true"][-1], abs=0.2)
+    assert r["act"][-1] and not r["others"].any()
+    assert not (r["kind"][r["t"] < 10.0] != 0).any()
+
+
+def test_a_hard_over_motor_is_recognised_as_not_responding():
+    """A motor at full thrust whatever it is commanded: latched as hard-over within 1 s of the onset, its produced
+    thrust (about F_max) what the allocation works around (the vehicle is not recoverable: yaw is lost)."""
+    r = _kind_run("hard_over")
+    hard = r["kind"] == swarm_env.faults.HARD_OVER
+    assert hard.any() and r["t"][hard][0] < 11.0 and hard[np.argmax(hard):].all()
+    assert r["lam"][hard][0] == 0.0 and r["bias"][hard][0] == pytest.approx(P.max_thrust, abs=0.7)
+
+
+def test_an_intermittent_motor_is_compensated_only_while_its_fault_shows():
+    """An intermittent loss (0.5 while active): recognised as intermittent after its first healthy spell, then
+    compensated during most of its active time and little of its healthy time."""
+    r = _kind_run("intermittent", 0.5)
+    inter = r["kind"] == swarm_env.faults.INTERMITTENT
+    assert r["status"][-1] == 0 and inter.any()
+    after = r["t"] >= r["t"][inter][0]
+    on, off = after & (r["lam_true"] < 1.0), after & (r["lam_true"] == 1.0)
+    assert on.sum() > 25 and off.sum() > 25
+    assert r["act"][on].mean() > 0.8 and r["act"][off].mean() < 0.25
+    assert not r["others"].any()
 
 
 def _fly(policy: str, scenario: str, seed: int = 0, **overrides):
