@@ -99,7 +99,7 @@ def _outer_kernel(idx, obs, cols, d, dt, fg, f_int, f_psi, f_init, acc_out, psi_
 
 
 @nb.njit(cache=True)
-def _inner_kernel(idx, obs, cols, acc, psi_refs, vw, lam, bias, active, dt, fg, ig, ilim, i_int, i_started,
+def _inner_kernel(idx, obs, cols, acc, psi_refs, vw, lam, bias, active, dt, fg, ig, iunc, ilim, i_int, i_started,
                   saturated, m, g, J, kw, Minv, fmax, cmd_out, S_out, Fdes_out, yref_out):  # fmt: skip
     """Tilt references from the accelerations, inner loop (Eq. 26-31), allocation and compensation (Eq. 55-56)."""
     p0, v0, a0, r0, e0, lp0, lh0, ls0, lw0, s0 = cols
@@ -108,6 +108,7 @@ def _inner_kernel(idx, obs, cols, acc, psi_refs, vw, lam, bias, active, dt, fg, 
     wrench = np.empty(4)
     lo = np.empty(4)
     hi = np.empty(4)
+    layer = np.empty(4)
     for j in range(idx.size):
         k = idx[j]
         o = obs[j]
@@ -118,7 +119,7 @@ def _inner_kernel(idx, obs, cols, acc, psi_refs, vw, lam, bias, active, dt, fg, 
         y_ref[3] = psi_refs[j]
         dy_ref[3] = vw[j, 1]
         ismc_step_one(k, o[p0 + 2], o[v0 + 2], o[a0 : a0 + 3], o[r0 : r0 + 3], y_ref, dy_ref, i_int, i_started,
-                      saturated[k], ig, ilim, dt, m, g, J, kw, S_out[j], wrench)  # fmt: skip
+                      saturated[k], ig, iunc, ilim, dt, m, g, J, kw, S_out[j], layer, wrench)  # fmt: skip
         # saturation-aware allocation in produced thrust, within the limits the estimated faults leave
         fault_limits_one(lam[j], bias[j], active[j], fmax, lo, hi)
         saturated[k] = allocate_one(wrench[0], wrench[1], wrench[2], wrench[3], Minv, lo, hi, Fdes_out[j])
@@ -189,8 +190,8 @@ class FTCCascade(Policy):
                               np.ascontiguousarray(obs[:, _V : _V + 2]), leader, leader_acc, acc, self._sep,
                               separating)  # fmt: skip
         _inner_kernel(idx, obs, _COLS, acc, psi_refs, vw, lam, bias, active, self.dt, self.outer.vector, self.ismc.G,
-                      self.ismc.gains.integral_limit, self.ismc.integral, self.ismc.started, self.saturated, m, g, J,
-                      kw, Minv, self.fmax, cmd, S, F_des, y_ref)  # fmt: skip
+                      self.ismc.unc, self.ismc.gains.integral_limit, self.ismc.integral, self.ismc.started,
+                      self.saturated, m, g, J, kw, Minv, self.fmax, cmd, S, F_des, y_ref)  # fmt: skip
         # the last step's internals, rows in the order of the slots acted for (``slots``)
         self.last = {"slots": idx.copy(), "S": S, "F_des": F_des, "v_star": vw[:, 0], "w_star": vw[:, 1],
                      "y_ref": y_ref, "acc_ref": acc, "separating": separating}  # fmt: skip

@@ -7,10 +7,15 @@ the output error ``e_y = de + Lambda e`` and the integral sliding surface of Eq.
 
 With ``V = S^2 / 2`` (Eq. 28) the command
 
-    d2y_cmd = d2y_r + Lambda de + K e_y + k S + rho sat(S / phi)                    (Eq. 30, smooth)
+    d2y_cmd = d2y_r + Lambda de + K e_y + k S + rho(x) sat(S / phi(x))              (Eq. 30, smooth)
 
 makes ``dV/dt = -k S^2 - rho S sat(S/phi) - S Delta`` (Eq. 31): negative outside the boundary layer
-``|S| > phi`` whenever the model error ``|Delta| < rho``. The integrator starts at ``-e_y(0) / K`` so that
+``|S| > phi`` whenever the model error ``|Delta| < rho``. The switching gain is Eq. 30's robustness term
+``u_i2`` with its state-dependent gain ``lambda(x)`` (Assumption 1, Eq. 25), written per channel from stated bounds
+(:class:`ISMCGains`, ``docs/observer.md``): ``rho(x) = rho_f + rho_p(x) + W``, where ``rho_f`` is what an
+uncompensated thrust loss of ``fault_bound`` of one motor's hover thrust does to the channel and ``rho_p(x)`` what
+the mass and inertia bounds let the feedback linearisation get wrong at the current command; the layer
+``phi = rho / kappa`` keeps the linear gain ``kappa`` inside it. The integrator starts at ``-e_y(0) / K`` so that
 ``S(0) = 0`` (no reaching phase, the classical integral SMC property); while the actuators saturate it may
 only unwind (conditional-integration anti-windup). ``sat`` replaces the paper's ``sign`` (Eq. 30) to avoid chattering.
 
@@ -41,21 +46,44 @@ class ISMCGains:
         lam: ``Lambda`` of ``e_y = de + Lambda e`` [1/s].
         k_int: ``K`` of Eq. 26 [1/s].
         k_reach: linear reaching gain ``k`` [1/s].
-        rho: switching gain [m/s^2 or rad/s^2] (bound on the model error it rejects).
-        phi: boundary-layer half-width of ``S`` [m/s or rad/s].
+        layer_gain: ``kappa = rho / phi``, the switching term's linear gain inside its boundary layer [1/s].
+        fault_bound: the uncompensated loss of one motor's thrust, relative to hover thrust, the switching term
+            dominates (0.5: the benchmark's worst loss, ``severe_faults``' incipient faults ending at 0.5, with nothing
+            compensated; two motors at 25 % each load height as much and roll/pitch/yaw less; tested against every
+            shipped scenario). A motor that does not respond at all (stuck,
+            float, hard-over) exceeds any such bound: allocation, not the inner loop, handles it.
+        mass_uncertainty, inertia_uncertainty: relative bounds ``eps`` on the true mass and principal inertias:
+            the feedback linearisation's error is at most ``eps / (1 - eps)`` of the commanded acceleration
+            (``g + d2h`` for height, ``d2eta`` for the attitude channels).
+        margin: ``W`` per channel [m/s^2 or rad/s^2].
         integral_limit: bound of each ``int(e_y)`` state.
     """
 
     lam: tuple[float, float, float, float] = (2.0, 6.0, 6.0, 2.0)
     k_int: tuple[float, float, float, float] = (1.0, 2.0, 2.0, 0.5)
     k_reach: tuple[float, float, float, float] = (2.5, 6.0, 6.0, 1.5)
-    rho: tuple[float, float, float, float] = (0.5, 3.0, 3.0, 0.5)
-    phi: tuple[float, float, float, float] = (0.1, 0.3, 0.3, 0.2)
+    layer_gain: tuple[float, float, float, float] = (5.0, 10.0, 10.0, 2.5)
+    fault_bound: float = 0.5
+    mass_uncertainty: float = 0.2
+    inertia_uncertainty: float = 0.2
+    margin: tuple[float, float, float, float] = (0.1, 0.5, 0.5, 0.1)
     integral_limit: float = 3.0
 
-    def matrix(self) -> np.ndarray:
-        """(5, 4) rows lam, k_int, k_reach, rho, phi, for the numba kernels."""
-        return np.array([self.lam, self.k_int, self.k_reach, self.rho, self.phi], dtype=float)
+    def fault_gains(self, params: QuadParams) -> np.ndarray:
+        """``rho_f + W`` per channel: ``fault_bound`` of the hover thrust of one motor, through the channel's
+        largest per-motor gain (``1/m`` for height, the columns of ``J^-1 M`` for roll, pitch, yaw)."""
+        dF = self.fault_bound * params.hover_thrust
+        torque = np.abs(np.linalg.solve(params.inertia_matrix(), params.mixer()[1:])).max(axis=1)
+        return np.concatenate([[dF / params.mass], dF * torque]) + np.array(self.margin, dtype=float)
+
+    def matrix(self, params: QuadParams) -> np.ndarray:
+        """(5, 4) rows lam, k_int, k_reach, rho_f + W, kappa, for the numba kernels."""
+        return np.array([self.lam, self.k_int, self.k_reach, self.fault_gains(params), self.layer_gain], dtype=float)
+
+    def uncertainty(self) -> np.ndarray:
+        """``(eps_m / (1 - eps_m), eps_J / (1 - eps_J))`` for the kernels."""
+        e = np.array([self.mass_uncertainty, self.inertia_uncertainty], dtype=float)
+        return e / (1.0 - e)
 
 
 @nb.njit(cache=True)
@@ -80,11 +108,12 @@ def body_accel_from_euler_accel(phi, theta, deta, w, ddeta):
 
 
 @nb.njit(cache=True)
-def ismc_step_one(k, pos_z, vel_z, att, w, y_ref, dy_ref, integral, started, freeze, G, ilim, dt, m, g, J, kw,
-                  S_out, wrench_out):  # fmt: skip
-    """One ISMC step of agent ``k``: sliding variables into ``S_out`` (4,) and ``(T, Mx, My, Mz)`` into
-    ``wrench_out``; updates the agent's integrators (in place). ``G`` = :meth:`ISMCGains.matrix`; ``freeze`` is the
-    allocation's saturation code of the last step (1: yaw limited, 2: everything)."""
+def ismc_step_one(k, pos_z, vel_z, att, w, y_ref, dy_ref, integral, started, freeze, G, unc, ilim, dt, m, g, J, kw,
+                  S_out, layer_out, wrench_out):  # fmt: skip
+    """One ISMC step of agent ``k``: sliding variables into ``S_out`` (4,), the boundary layers ``phi(x)`` into
+    ``layer_out`` (4,) and ``(T, Mx, My, Mz)`` into ``wrench_out``; updates the agent's integrators (in place).
+    ``G`` = :meth:`ISMCGains.matrix`, ``unc`` = :meth:`ISMCGains.uncertainty`; ``freeze`` is the allocation's
+    saturation code of the last step (1: yaw limited, 2: everything)."""
     phi, theta = att[0], att[1]
     deta = euler_rates_one(phi, theta, w)
     y0, y1, y2, y3 = -pos_z, att[0], att[1], att[2]
@@ -104,7 +133,11 @@ def ismc_step_one(k, pos_z, vel_z, att, w, y_ref, dy_ref, integral, started, fre
             integral[k, c] = min(max(integral[k, c] + ey * dt, -ilim), ilim)
         S = ey + G[1, c] * integral[k, c]
         S_out[c] = S
-        ddy[c] = G[0, c] * de + G[1, c] * ey + G[2, c] * S + G[3, c] * min(max(S / G[4, c], -1.0), 1.0)
+        ddy[c] = G[0, c] * de + G[1, c] * ey + G[2, c] * S
+        # Eq. 30's robustness term: the fault bound plus what the parameter bounds leave at this command
+        rho = G[3, c] + (unc[0] * abs(g + ddy[c]) if c == 0 else unc[1] * abs(ddy[c]))
+        layer_out[c] = rho / G[4, c]
+        ddy[c] += min(max(G[4, c] * S, -rho), rho)
     started[k] = True
     tilt = max(math.cos(phi) * math.cos(theta), 0.5)
     wrench_out[0] = m * (g + ddy[0]) / tilt
@@ -128,7 +161,8 @@ class IntegralSMC:
         self.params = params
         self.dt = dt
         self.gains = gains or ISMCGains()
-        self.G = self.gains.matrix()
+        self.G = self.gains.matrix(params)
+        self.unc = self.gains.uncertainty()
         self.J = params.inertia_matrix()
         self.kw = params.equivalent_angular_drag()  # rotational damping incl. the rotors' aerodynamic damping
 
@@ -137,12 +171,14 @@ class IntegralSMC:
         self.started = np.zeros(n, dtype=np.bool_)
 
     def __call__(self, idx, pos, vel, att, rates, y_ref, dy_ref, freeze):
-        """Sliding variables (k, 4) and wrench (k, 4) ``(T, Mx, My, Mz)`` for agents ``idx``."""
+        """Sliding variables (k, 4) and wrench (k, 4) ``(T, Mx, My, Mz)`` for agents ``idx``; the boundary layers
+        of the step in ``self.layer`` (k, 4)."""
         S = np.empty((len(idx), 4))
         wrench = np.empty((len(idx), 4))
+        self.layer = np.empty((len(idx), 4))
         p = self.params
         for j, k in enumerate(idx):
             ismc_step_one(k, pos[j, 2], vel[j, 2], att[j], rates[j], y_ref[j], dy_ref[j], self.integral, self.started,
-                          int(freeze[j]), self.G, self.gains.integral_limit, self.dt, p.mass, p.gravity, self.J,
-                          self.kw, S[j], wrench[j])  # fmt: skip
+                          int(freeze[j]), self.G, self.unc, self.gains.integral_limit, self.dt, p.mass, p.gravity,
+                          self.J, self.kw, S[j], self.layer[j], wrench[j])  # fmt: skip
         return S, wrench

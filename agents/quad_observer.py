@@ -165,15 +165,17 @@ class ObserverGains:
         id_min_s: the fit's minimum data span [s] after an alarm before it is used.
         excitation_min: the minimum standard deviation of the nominal thrust over the fit, relative to ``F_max``,
             for the slope to mean anything (the command must have moved).
-        dead_slope: a flagged, excited motor whose fitted slope stays below this for ``dead_hold_s`` [s] does not
-            respond to its command: latched as stuck, float (produced thrust below 10 % of ``F_max``) or hard-over
-            (above 90 %) for the rest of the episode, and allocated around at its produced thrust.
+        dead_slope: a flagged, excited motor whose produced thrust spreads less than this fraction of its nominal
+            thrust's spread over the fit, for ``dead_hold_s`` [s], does not respond to its command (so does one that
+            produces over 20 % of ``F_max`` while its command sits below 5 %): latched as stuck, float (produced thrust
+            below 10 % of ``F_max``) or hard-over (above 90 %) for the rest of the episode, and allocated around at
+            its produced thrust.
         intermittent_calm_s: a motor raised again after looking healthy (``|d_i|`` below half the threshold) for at
             least this long [s] since its last alarm is intermittent.
         intermittent_level_s: time constant [s] of the average of an intermittent motor's effectiveness over its
-            active spells ( each step its gate is read from the injection
-            through a one-step filter against the midpoint between 1 and that level, and it is compensated with the
-            level while the gate reads active, not at all otherwise).
+            active spells. Each step its gate is read from the estimate against the midpoint between 1 and that
+            level; while it reads active the motor is compensated halfway to the level (``(1 + level) / 2``: the
+            reading lags each switch, and a wrong one then costs at most half the fault), otherwise not at all.
 
     Detection (``docs/observer.md``): the relative thrust errors ``r_i = f_hat_i / F_i`` of the four motors are
     split into a common mode (a heavier vehicle or weaker battery scales every thrust alike) and a differential
@@ -401,7 +403,9 @@ def _observer_kernel(idx, Y, U, started, F, y_prev, y_hat, e_prev, v_prev, u_eq,
                     lam_lo[k, c] += beta_lo * (lam - lam_lo[k, c])
             was_showing[k, c] = 1 if showing else 0
             if recur[k, c] >= 1 and not dead[k, c]:
-                clam_out[j, c] = max(lam_lo[k, c], LAM_MIN) if gate else 1.0
+                # halfway between healthy and the faulty level: the gate reading lags each switch by the filter,
+                # and a wrong reading then costs at most half the fault either way (the robust inner loop the rest)
+                clam_out[j, c] = 0.5 * (1.0 + max(lam_lo[k, c], LAM_MIN)) if gate else 1.0
                 cbias_out[j, c] = 0.0
                 act_out[j, c] = gate
                 kind = INTERMITTENT

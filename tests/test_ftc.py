@@ -70,40 +70,68 @@ def test_formation_law_needs_a_nonzero_control_offset():
 
 
 # --------------------------------------------------------------------------- 2. inner loop
-def test_ismc_lyapunov_derivative_is_negative_outside_the_boundary_layer():
-    """Eq. 28-31 along a simulated step response of all four channels (true nonlinear model, motor lag)."""
+@pytest.mark.parametrize("channel, step", [(0, 1.2), (1, 0.4), (2, -0.4), (3, 0.6)])
+def test_ismc_lyapunov_derivative_is_negative_outside_the_boundary_layer(channel, step):
+    """Eq. 28-31 along a simulated step response of each channel (true nonlinear model, rotor lag): ``dV/dt < 0``
+    wherever ``|S|`` is outside its (state-dependent) layer and the wrench is delivered (the allocation did not limit
+    the channel), after the rotors' lag following the reference jump (4 steps); then back in the layer, on target."""
     sim = SwarmSim(SimConfig(num_followers=1, limits=Limits(arena_half_size=50.0)), 1)
     sim.reset(seed=0)
     ctl = IntegralSMC(P, 0.02)
     ctl.reset(1)
+    Minv = P.mixer_inverse()
+    lo, hi = np.zeros(4), np.full(4, P.max_thrust)
     psi0 = float(sim.state[0, 0, 8])
-    y_ref = np.array([[0.7, 0.0, 0.0, psi0]])
-    S_log = []
+    base = np.array([0.7, 0.0, 0.0, psi0])
+    y_ref = base[None].copy()
+    S_log, layer_log, sat_log = [], [], []
     step_at = 25
-    for k in range(150):
+    sat = 0
+    for k in range(300):
         if k == step_at:
-            y_ref = np.array([[0.9, 0.08, -0.08, psi0 + 0.3]])
+            y_ref[0, channel] += step
         m = sim.measurements[0]
         S, wrench = ctl(np.array([0]), m[:, 0:3], m[:, 3:6], m[:, 6:9], m[:, 9:12], y_ref, np.zeros((1, 4)),
-                        np.zeros(1, dtype=int))  # fmt: skip
-        sim.step(allocate(wrench[:, 0], wrench[:, 1:], P)[None])
-        S_log.append(S[0].copy())
+                        np.array([sat]))  # fmt: skip
+        F = np.empty(4)
+        sat = allocate_one(*wrench[0], Minv, lo, hi, F)
+        sim.step(F[None, None])
+        S_log.append(S[0, channel])
+        layer_log.append(ctl.layer[0, channel])
+        sat_log.append(sat == SAT_ALL or (channel == 3 and sat == SAT_YAW))
     assert sim.alive.all()
-    S = np.array(S_log)
-    V = 0.5 * S**2
-    Vdot = np.diff(V, axis=0) / 0.02
-    phi = np.array(ISMCGains().phi)
-    outside = np.abs(S[:-1]) > phi
-    outside[step_at - 1 : step_at + 1] = False  # the reference jump itself is not part of the dynamics
-    assert outside.sum(axis=0).min() >= 3  # every channel left its layer after the step
+    S, phi, limited = np.array(S_log), np.array(layer_log), np.array(sat_log)
+    Vdot = np.diff(0.5 * S**2) / 0.02
+    outside = (np.abs(S[:-1]) > phi[:-1]) & ~limited[:-1]
+    outside[: step_at + 4] = False  # before the step, the jump itself and the rotors' lag after it
+    assert outside.sum() >= 1  # the channel left its layer after the step (the wide rho(x) brings it back fast)
     assert np.all(Vdot[outside] < 0)
-    # and it tracks: back inside the layer and at the references
-    assert np.all(np.abs(S[-1]) < phi)
-    np.testing.assert_allclose(sim.measurements[0, 0, [6, 7]], [0.08, -0.08], atol=5e-3)
-    assert -sim.state[0, 0, 2] == pytest.approx(0.9, abs=0.01)
+    assert abs(S[-1]) < phi[-1]
+    got = np.array([-sim.state[0, 0, 2], *sim.measurements[0, 0, 6:9]])
+    err = (y_ref[0] - got + np.pi) % (2 * np.pi) - np.pi
+    assert abs(err[channel]) < 0.01
 
 
-# --------------------------------------------------------------------------- allocation and compensation
+def test_ismc_fault_bound_covers_every_shipped_scenarios_losses():
+    """Eq. 31 needs ``|Delta| < rho``: the stated fault bound covers the worst loss of effectiveness (and incipient
+    and intermittent level) any shipped scenario draws, and the gains are that bound through the channel gains."""
+    g = ISMCGains()
+    worst = 0.0
+    for name in swarm_env.SCENARIOS:
+        fp = swarm_env.make_scenario(name).faults
+        if isinstance(fp, swarm_env.FaultProcess):
+            kinds = {k for k, w in fp.kinds if w > 0}
+            for kind, rng in (("loss_of_effectiveness", fp.loss_of_effectiveness), ("incipient", fp.incipient_final)):
+                if kind in kinds:
+                    worst = max(worst, 1.0 - rng[0])
+        elif fp:
+            worst = max(worst, *(1.0 - f.magnitude for f in fp if f.kind == "loss_of_effectiveness"))
+    assert 0.4 < worst <= g.fault_bound
+    rho = g.fault_gains(P)
+    assert rho[0] == pytest.approx(g.fault_bound * P.hover_thrust / P.mass + g.margin[0])
+    assert rho[0] > 0.74  # the 30 % loss the issue measured, and more
+
+
 def test_allocation_meets_the_wrench_and_keeps_priorities():
     Minv, M = P.mixer_inverse(), P.mixer()
     out = np.empty(4)
