@@ -141,7 +141,7 @@ class FTCCascade(Policy):
 
     name = "nominal"
     observer_cls = None
-    slot_state = ("saturated", "lam_hat", "bias_hat", "detected")
+    slot_state = ("saturated", "lam_hat", "bias_hat", "detected", "acc_prev", "vel_prev", "dist_hat", "dist_started")
 
     def __init__(self, env, formation_gains: FormationGains | None = None, ismc_gains: ISMCGains | None = None,
                  observer_gains: ObserverGains | None = None, separation: SeparationGains | None = None,
@@ -167,6 +167,10 @@ class FTCCascade(Policy):
         self.lam_hat = np.ones((n, 4))
         self.bias_hat = np.zeros((n, 4))
         self.detected = np.zeros((n, 4), dtype=bool)
+        self.acc_prev = np.zeros((n, 2))  # the last filtered horizontal acceleration command [m/s^2]
+        self.vel_prev = np.zeros((n, 2))  # the horizontal velocity measured with it [m/s]
+        self.dist_hat = np.zeros((n, 2))  # estimated disturbance acceleration: achieved - commanded [m/s^2]
+        self.dist_started = np.zeros(n, dtype=bool)
         self.last = {}
 
     def _components(self):
@@ -182,13 +186,27 @@ class FTCCascade(Policy):
         _outer_kernel(idx, obs, _COLS, self.d, self.dt, self.outer.vector, self.outer.integral, self.outer.psi_ref,
                       self.outer.initialized, acc, psi_refs, vw)  # fmt: skip
         separating = np.zeros(k, dtype=np.int64)
+        vel = np.ascontiguousarray(obs[:, _V : _V + 2])
         if self.separation.enabled:
+            # the disturbance acceleration each follower has had: measured minus commanded, low-pass filtered
+            started = self.dist_started[idx]
+            d_new = (vel - self.vel_prev[idx]) / self.dt - self.acc_prev[idx]
+            beta = self.dt / (self.separation.disturbance_tau + self.dt)
+            d = np.where(started[:, None], self.dist_hat[idx] + beta * (d_new - self.dist_hat[idx]), 0.0)
+            amax = self.separation.max_acc
+            achieved = self.acc_prev[idx] + self.dist_hat[idx]
+            self.dist_hat[idx] = d = np.clip(d, -amax, amax)
+            self.dist_started[idx] = True
+            # followers that cannot follow their commands: a motor that does not respond, allocated around
+            impaired = (active & (lam < LAM_DEAD)).any(axis=1)
             speed, turn, heading = obs[:, _LS], obs[:, _LW], obs[:, _LH]
             leader_acc = np.stack([-speed * turn * np.sin(heading), speed * turn * np.cos(heading)], axis=1)
             leader = np.concatenate([obs[:, _LP : _LP + 2], obs[:, _LV : _LV + 2]], axis=1)
-            separation_filter(idx, self._followers, np.ascontiguousarray(obs[:, _P : _P + 2]),
-                              np.ascontiguousarray(obs[:, _V : _V + 2]), leader, leader_acc, acc, self._sep,
+            separation_filter(idx, self._followers, np.ascontiguousarray(obs[:, _P : _P + 2]), vel, leader, leader_acc,
+                              np.ascontiguousarray(d), impaired, np.ascontiguousarray(achieved), acc, self._sep,
                               separating)  # fmt: skip
+        self.acc_prev[idx] = acc
+        self.vel_prev[idx] = vel
         _inner_kernel(idx, obs, _COLS, acc, psi_refs, vw, lam, bias, active, self.dt, self.outer.vector, self.ismc.G,
                       self.ismc.unc, self.ismc.gains.integral_limit, self.ismc.integral, self.ismc.started,
                       self.saturated, m, g, J, kw, Minv, self.fmax, cmd, S, F_des, y_ref)  # fmt: skip

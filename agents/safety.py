@@ -15,7 +15,14 @@ one half-space per pair,
 
 and a follower takes the whole right-hand side against the scripted leader (``a_j`` its centripetal
 acceleration from the message, ``~0`` on straight legs) and half of it against another follower, which takes
-the other half (Wang, Ames and Egerstedt's reciprocal safety barrier certificates, IEEE T-RO 2017). Each
+the other half (Wang, Ames and Egerstedt's reciprocal safety barrier certificates, IEEE T-RO 2017). The
+acceleration a follower gets is its command plus what the closed loops leave of the disturbances (a mean wind
+the velocity loop holds against with a steady error): each follower's disturbance acceleration ``d_i``, estimated
+from its measured velocity (the achieved minus the commanded acceleration, low-pass filtered), enters its
+constraints as ``a_i + d_i`` (a disturbance-observer CBF: Alan, Taylor, He, Ames and Orosz, IEEE L-CSS 2022).
+A follower that cannot hold its slot after a fault (a motor that does not respond, allocated around) is given
+room: its neighbours treat it like the leader, taking the whole requirement against its last
+achieved acceleration, and keep their own slots otherwise (the least change). Each
 follower's command is projected onto the intersection of its half-spaces by cyclic projections (Dykstra's
 method, a few sweeps: the exact least-change solution of the small QP when they converge); the command may
 exceed the formation loop's acceleration limit by the safety margin ``max_acc``. Pairs farther apart than
@@ -44,6 +51,7 @@ class SeparationGains:
         max_acc: limit of the filtered horizontal acceleration [m/s^2].
         horizon: pairs farther apart than ``distance + horizon`` are not constrained [m].
         sweeps: cyclic-projection sweeps of Dykstra's method.
+        disturbance_tau: time constant [s] of the low-pass filter of each follower's disturbance acceleration.
         enabled: False turns the layer off (the paper's cascade as published).
     """
 
@@ -52,6 +60,7 @@ class SeparationGains:
     max_acc: float = 4.0
     horizon: float = 1.5
     sweeps: int = 8
+    disturbance_tau: float = 0.5
     enabled: bool = True
 
     def vector(self) -> np.ndarray:
@@ -59,7 +68,7 @@ class SeparationGains:
 
 
 @nb.njit(cache=True)
-def _constraints_one(i, rows, pos, vel, leader, leader_acc, g, normals, bounds):
+def _constraints_one(i, rows, pos, vel, leader, leader_acc, dist, impaired, achieved, g, normals, bounds):
     """The half-spaces ``n . a_i >= b`` of row ``i`` against the other ``rows`` of its env and the leader;
     returns their number."""
     ds, lam, horizon = g[0], g[1], g[3]
@@ -71,20 +80,20 @@ def _constraints_one(i, rows, pos, vel, leader, leader_acc, g, normals, bounds):
                 continue
             dpx, dpy = pos[i, 0] - pos[j, 0], pos[i, 1] - pos[j, 1]
             dvx, dvy = vel[i, 0] - vel[j, 0], vel[i, 1] - vel[j, 1]
-            share, ajx, ajy = 0.5, 0.0, 0.0
+            if impaired[j] and not impaired[i]:  # it cannot be relied on to do its half: take all of it
+                share, ajx, ajy = 1.0, achieved[j, 0] - dist[i, 0], achieved[j, 1] - dist[i, 1]
+            else:
+                share, ajx, ajy = 0.5, dist[j, 0] - dist[i, 0], dist[j, 1] - dist[i, 1]
         else:  # the leader (scripted, non-cooperative): the follower takes all of it
             dpx, dpy = pos[i, 0] - leader[i, 0], pos[i, 1] - leader[i, 1]
             dvx, dvy = vel[i, 0] - leader[i, 2], vel[i, 1] - leader[i, 3]
-            share, ajx, ajy = 1.0, leader_acc[i, 0], leader_acc[i, 1]
+            share, ajx, ajy = 1.0, leader_acc[i, 0] - dist[i, 0], leader_acc[i, 1] - dist[i, 1]
         d2 = dpx * dpx + dpy * dpy
         if d2 > (ds + horizon) ** 2:
             continue
         h = d2 - ds * ds
         rhs = -(dvx * dvx + dvy * dvy) - 2.0 * lam * (dpx * dvx + dpy * dvy) - 0.5 * lam * lam * h
-        if share < 1.0:
-            b = share * rhs
-        else:
-            b = dpx * ajx + dpy * ajy + rhs
+        b = share * (dpx * ajx + dpy * ajy + rhs)
         normals[m, 0] = dpx
         normals[m, 1] = dpy
         bounds[m] = b
@@ -93,7 +102,7 @@ def _constraints_one(i, rows, pos, vel, leader, leader_acc, g, normals, bounds):
 
 
 @nb.njit(cache=True)
-def separation_filter(idx, N, pos, vel, leader, leader_acc, acc, g, active_out):
+def separation_filter(idx, N, pos, vel, leader, leader_acc, dist, impaired, achieved, acc, g, active_out):
     """Filter the horizontal acceleration commands ``acc`` (k, 2) in place.
 
     Args:
@@ -102,6 +111,12 @@ def separation_filter(idx, N, pos, vel, leader, leader_acc, acc, g, active_out):
         pos, vel: (k, 2) measured horizontal positions and velocities of the rows.
         leader: (k, 4) the leader's position and velocity ``(x, y, vx, vy)`` in each row's last message.
         leader_acc: (k, 2) the leader's acceleration from that message.
+        dist: (k, 2) each row's estimated disturbance acceleration (achieved minus commanded; wind the velocity
+            loop has not rejected): the barrier is on the acceleration the vehicle will have, ``a_i + d_i``.
+        impaired: (k,) rows that cannot be relied on to follow their command (a motor that does not respond):
+            their neighbours take each pair's whole requirement against them.
+        achieved: (k, 2) each row's last achieved acceleration (command plus disturbance), what an impaired
+            neighbour is taken to keep doing.
         g: :meth:`SeparationGains.vector`.
         active_out: (k,) set to the number of constraints the row's unfiltered command violated.
     """
@@ -121,7 +136,7 @@ def separation_filter(idx, N, pos, vel, leader, leader_acc, acc, g, active_out):
             stop += 1
         rows = order[start:stop]
         for i in rows:
-            m = _constraints_one(i, rows, pos, vel, leader, leader_acc, g, normals, bounds)
+            m = _constraints_one(i, rows, pos, vel, leader, leader_acc, dist, impaired, achieved, g, normals, bounds)
             active_out[i] = 0
             if m == 0:
                 continue

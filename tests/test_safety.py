@@ -13,15 +13,56 @@ from swarm_env.dynamics import STATUS_NAMES
 G = SeparationGains()
 
 
-def _filter(pos, vel, acc, leader=None, leader_acc=None, idx=None, N=None, gains=G):
+def _filter(pos, vel, acc, leader=None, leader_acc=None, idx=None, N=None, gains=G, dist=None, impaired=None,
+            achieved=None):  # fmt: skip
     k = len(pos)
     pos, vel, acc = (np.array(a, dtype=float) for a in (pos, vel, acc))
+    dist = np.zeros((k, 2)) if dist is None else np.array(dist, dtype=float)
+    impaired = np.zeros(k, dtype=bool) if impaired is None else np.array(impaired, dtype=bool)
+    achieved = np.zeros((k, 2)) if achieved is None else np.array(achieved, dtype=float)
     leader = np.full((k, 4), 100.0) if leader is None else np.array(leader, dtype=float)  # far away
     leader_acc = np.zeros((k, 2)) if leader_acc is None else np.array(leader_acc, dtype=float)
     idx = np.arange(k) if idx is None else np.array(idx)
     active = np.zeros(k, dtype=np.int64)
-    separation_filter(idx, k if N is None else N, pos, vel, leader, leader_acc, acc, gains.vector(), active)
+    separation_filter(idx, k if N is None else N, pos, vel, leader, leader_acc, dist, impaired, achieved, acc,
+                      gains.vector(), active)  # fmt: skip
     return acc, active
+
+
+def test_a_disturbance_pushing_towards_the_leader_is_braked_against():
+    """A follower hovering 0.6 m from the leader with a wind the velocity loop leaves at 0.8 m/s^2 towards it: its
+    constraint is on the acceleration it will have, ``a + d``: the command is moved until ``dp . (a + d)`` meets the
+    bound (with no disturbance the same command needs no change)."""
+    pos, vel = [[0.6, 0.0]], [[0.0, 0.0]]
+    leader = [[0.0, 0.0, 0.0, 0.0]]
+    lam, ds = G.rate, G.distance
+    dp = np.array([0.6, 0.0])
+    b = -0.5 * lam**2 * (dp @ dp - ds**2)
+    acc0, active0 = _filter(pos, vel, [[b / 0.6 + 0.01, 0.0]], leader=leader)
+    assert active0.tolist() == [0]
+    acc, active = _filter(pos, vel, [[b / 0.6 + 0.01, 0.0]], leader=leader, dist=[[-0.8, 0.0]])
+    assert active.tolist() == [1]
+    assert dp @ (acc[0] + np.array([-0.8, 0.0])) == pytest.approx(b)
+    # followers in the same wind: the pair's requirement does not change
+    pos2, vel2 = [[0.0, 0.0], [0.6, 0.0]], [[1.0, 0.0], [-1.0, 0.0]]
+    a_still, _ = _filter(pos2, vel2, [[0.0, 0.5], [0.0, 0.0]])
+    a_wind, _ = _filter(pos2, vel2, [[0.0, 0.5], [0.0, 0.0]], dist=[[0.3, -0.2], [0.3, -0.2]])
+    np.testing.assert_allclose(a_wind, a_still, atol=1e-12)
+
+
+def test_an_impaired_follower_is_given_room():
+    """Head-on pair, the second cannot follow its command (a motor allocated around): the first takes the pair's
+    whole requirement against the second's achieved acceleration, so it brakes twice as hard as in the reciprocal
+    split; the impaired one's own command is left to its own constraint half."""
+    pos, vel = [[0.0, 0.0], [0.6, 0.0]], [[1.0, 0.0], [-1.0, 0.0]]
+    lam, ds = G.rate, G.distance
+    dp, dv = np.array([-0.6, 0.0]), np.array([2.0, 0.0])
+    rhs = -(dv @ dv) - 2 * lam * (dp @ dv) - 0.5 * lam**2 * (dp @ dp - ds**2)
+    acc, active = _filter(pos, vel, [[0.0, 0.0], [0.0, 0.0]], impaired=[False, True], achieved=[[0.0, 0.0], [-0.5, 0.0]])
+    assert dp @ acc[0] == pytest.approx(dp @ np.array([-0.5, 0.0]) + rhs)  # all of it, against what the other does
+    recip, _ = _filter(pos, vel, [[0.0, 0.0], [0.0, 0.0]])
+    assert acc[0, 0] < recip[0, 0] < 0  # brakes harder than with a cooperative neighbour
+    np.testing.assert_allclose(acc[1], recip[1])  # the impaired one still does what it can of its half
 
 
 def test_head_on_pair_is_the_least_change_projection_onto_the_half_space():
