@@ -61,7 +61,7 @@ def _linear_model(params: QuadParams):
 
 
 OUTPUT_BLOCKS = ((0, 1, 2), (3, 4, 5), (6, 7, 8), (9, 10, 11))
-"""Rows of the measured state ``y`` with one switching term each: position, ground velocity, Euler angles, body rates."""
+"""Rows of the measured state ``y`` with one switching term each: position, ground velocity, Euler angles, rates."""
 
 
 def quadrotor_smo_design(params: QuadParams, gamma_fault: float | None = None, gamma_dist: float = 2.0,
@@ -209,8 +209,9 @@ class ObserverGains:
 
 @nb.njit(cache=True)
 def _observer_kernel(idx, Y, U, started, F, y_prev, y_hat, e_prev, v_prev, u_eq, f_hat, phi_hat, F_bar, over,
-                     detected, common, thr_dyn, age, offset, model, JM, a_gain, a_inj, rho, delta, alpha, decay, avg, dt,
-                     thr, hold, fmin, eps_j, Mtau, beta, k_cal0, k_cal1, thr_cal, x_lpf, S, dead, dead_t, onsets, shape, recur, calm_t, calm_s, lam_rep, alpha_r, lam_lo, was_showing, beta_lo, alarm_t, settle, gam,
+                     detected, common, thr_dyn, age, offset, model, JM, a_gain, a_inj, rho, delta, alpha, decay, avg,
+                     dt, thr, hold, fmin, eps_j, Mtau, beta, k_cal0, k_cal1, thr_cal, x_lpf, S, dead, dead_t, onsets,
+                     shape, recur, calm_t, calm_s, lam_rep, alpha_r, lam_lo, was_showing, beta_lo, alarm_t, settle, gam,
                      s1_min, var_min, dead_slope, dead_hold, fmax, lam_out, bias_out, det_out, clam_out, cbias_out,
                      act_out, kind_out):  # fmt: skip
     m, g, J, Jinv, mix, kd, kw = model
@@ -237,8 +238,8 @@ def _observer_kernel(idx, Y, U, started, F, y_prev, y_hat, e_prev, v_prev, u_eq,
                 v_prev[k, i] = 0.0
                 u_eq[k, i] = 0.0
         for i in range(4):
-            # the nominal rotor: its speed (prop. to sqrt(F)) lags the command's first order (spin-up or spin-down
-            # time constant), thrust k_f w^2; exact over the step with the command held, and its interval average
+            # the nominal rotor: its speed (proportional to sqrt(F)) lags its command first order (spin-up or
+            # spin-down time constant), thrust k_f w^2; exact over the step with the command held, and its average
             sa = math.sqrt(max(u[i], 0.0))
             sb = math.sqrt(max(F[k, i], 0.0)) - sa
             r = 0 if sb < 0.0 else 1  # below the command: spinning up
@@ -291,12 +292,17 @@ def _observer_kernel(idx, Y, U, started, F, y_prev, y_hat, e_prev, v_prev, u_eq,
             b6[3 + i] = u_eq[k, 9 + i]
         w = np.linalg.solve(G6, b6)
         phi_hat[k, 0], phi_hat[k, 1] = w[0], w[1]
-        alarm = False
+        pending = 0
         for c in range(4):
             f_hat[k, c] = w[2 + c]
             rel[c] = w[2 + c] / max(Fb[c], fmin)
             srt[c] = rel[c]
-            alarm = alarm or over[k, c] > 0.0 or detected[k, c]
+            if over[k, c] > 0.0 or detected[k, c]:
+                pending += 1
+        # a motor pending: the common mode is held at its slow average (a fault must not move it); not before the
+        # take-off trim has ended (held there, an unsettled reference reads a heavier vehicle as four faults, which
+        # then keep it held)
+        alarm = pending > 0 and age[k] >= k_cal1
         srt.sort()
         med = 0.5 * (srt[1] + srt[2])  # the median of four: robust to one faulty motor
         if math.isnan(common[k]):
@@ -390,8 +396,8 @@ def _observer_kernel(idx, Y, U, started, F, y_prev, y_hat, e_prev, v_prev, u_eq,
                 dead[k, c] = True
             # what compensation uses, and the kind reported
             kind = 0
-            # an intermittent motor (raised again after a healthy spell): its gate, read each step against the midpoint between healthy and
-            # its faulty level, that level averaged over its active spells
+            # an intermittent motor (raised again after a healthy spell): its gate, read each step against the midpoint
+            # between healthy and its faulty level, that level averaged over its active spells
             showing = detected[k, c] and dev > thr
             if recur[k, c] < 1:
                 if showing:
@@ -415,7 +421,7 @@ def _observer_kernel(idx, Y, U, started, F, y_prev, y_hat, e_prev, v_prev, u_eq,
                 act_out[j, c] = True
                 kind = FLOAT if zc < 0.1 * fmax else (HARD_OVER if zc > 0.9 * fmax else STUCK)
             elif detected[k, c]:
-                if excited:  # the fit tells an offset from a gain only while the command moves; kept until it moves again
+                if excited:  # the fit tells an offset from a gain only while the command moves; kept in between
                     shape[k, c] = 2 if sse_add < sse_mult else 1
                 bias_kind = shape[k, c] == 2
                 if bias_kind:  # an offset, not a gain: lambda = 1, b at the current operating point
@@ -424,11 +430,8 @@ def _observer_kernel(idx, Y, U, started, F, y_prev, y_hat, e_prev, v_prev, u_eq,
                 else:
                     clam_out[j, c] = lam
                     cbias_out[j, c] = 0.0
-                # compensated only while the fault shows (an intermittent motor's healthy spells are not)
-                act_out[j, c] = dev > thr
-                if recur[k, c] >= 1:
-                    kind = INTERMITTENT
-                elif bias_kind:
+                act_out[j, c] = dev > thr  # compensated only while the fault shows (not while its alarm decays)
+                if bias_kind:
                     kind = BIAS
                 else:
                     kind = LOE if lam < 1.0 else OVER
@@ -565,7 +568,8 @@ class QuadReducedOrderSMO:
                          self.age, self.offset, self._model, self._JM, g.a, self._a_inj, self._rho, self._delta,
                          self._alpha, self._decay, self._avg, self.dt, g.detect_threshold, g.detect_hold_s, fmin,
                          self._eps_j, self._Mtau, self._beta, self._k_cal[0], self._k_cal[1], g.gain_uncertainty,
-                         self.x_lpf, self.S, self.dead, self.dead_t, self.onsets, self.shape, self.recur, self.calm_t, g.intermittent_calm_s, self.lam_rep, self._alpha_r, self.lam_lo, self.was_showing,
+                         self.x_lpf, self.S, self.dead, self.dead_t, self.onsets, self.shape, self.recur, self.calm_t,
+                         g.intermittent_calm_s, self.lam_rep, self._alpha_r, self.lam_lo, self.was_showing,
                          self._beta_lo, self.alarm_t, g.id_settle_s, self._gam, self._s1_min,
                          (g.excitation_min * fmax) ** 2, g.dead_slope, g.dead_hold_s, fmax, lam, bias, det, clam, cbias,
                          act, kind)  # fmt: skip

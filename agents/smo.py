@@ -68,7 +68,8 @@ class SMODesign:
         zeros: invariant zeros of ``(A, [D E], C)``.
         rho0, rho1: switching gain of Eq. 39, ``rho = rho1 ||e_y|| + rho0``.
         rho_blocks: Eq. 39's constant part per output block (``blocks``), ``||D2_b|| gamma_1 + ||E2_b|| gamma_2 + W``
-            with ``D2_b``, ``E2_b`` the block's rows of ``C D``, ``C E`` (one block, all outputs, by default: ``[rho0]``).
+            with ``D2_b``, ``E2_b`` the block's rows of ``C D``, ``C E`` (by default one block of all outputs:
+            ``[rho0]``).
         M_d, M_f: reconstruction: ``Phi_hat = M_d v_eq``, ``f_hat = M_f v_eq`` with ``v_eq`` in the
             original output coordinates (Eq. 52-53).
         lipschitz, theorem1_margin: ``L_g`` used and ``lambda_min(Q1) - 2 L_g ||[P1 P2]||`` (> 0).
@@ -267,7 +268,8 @@ def design_reduced_order_smo(
     M = np.linalg.pinv(G2)
     return SMODesign(
         n=n, p=p, q_d=q_d, q_f=q_f, T_o=To, T_y=Ty, A11=A11, A12=A12, A21=A21, A22=A22, B1=B1, B2=B2, G0=G0,
-        L=L, K=K, A_z=A_z, P1=P1, P2=P2, P=P, Q1=Q1, T=T, zeros=zeros, rho0=rho0, rho1=rho1, rho_blocks=rho_blocks, M_d=M[:q_d], M_f=M[q_d:],
+        L=L, K=K, A_z=A_z, P1=P1, P2=P2, P=P, Q1=Q1, T=T, zeros=zeros, rho0=rho0, rho1=rho1, rho_blocks=rho_blocks,
+        M_d=M[:q_d], M_f=M[q_d:],
         lipschitz=float(lipschitz), theorem1_margin=margin,
     )  # fmt: skip
 

@@ -9,7 +9,7 @@ import pytest
 
 import agents
 import swarm_env
-from agents.allocation import SAT_ALL, SAT_NONE, SAT_YAW, allocate, allocate_one
+from agents.allocation import SAT_ALL, SAT_NONE, SAT_YAW, allocate_one
 from agents.ftc import compensate
 from agents.ismc import IntegralSMC, ISMCGains
 from agents.outer_loop import FormationGains, formation_law
@@ -283,8 +283,8 @@ def _kind_run(kind: str, magnitude=None, seed: int = 0):
         info = infos["uav_0"]
         rows.append((info["time_s"], pol.diagnostics()["uav_0"]["fault_kind"][0], lam[i, 0], bias[i, 0], act[i, 0],
                      info["fault_effectiveness"][0], info["fault_bias"][0], pol.detected[i, 1:].any(), info["status"]))
-    return {k: np.array(v) for k, v in zip(("t", "kind", "lam", "bias", "act", "lam_true", "bias_true", "others",
-                                            "status"), zip(*rows))}  # fmt: skip
+    names = ("t", "kind", "lam", "bias", "act", "lam_true", "bias_true", "others", "status")
+    return {k: np.array(v) for k, v in zip(names, zip(*rows, strict=True), strict=True)}
 
 
 @pytest.mark.parametrize("kind, magnitude, expect", [

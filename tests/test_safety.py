@@ -58,7 +58,8 @@ def test_an_impaired_follower_is_given_room():
     lam, ds = G.rate, G.distance
     dp, dv = np.array([-0.6, 0.0]), np.array([2.0, 0.0])
     rhs = -(dv @ dv) - 2 * lam * (dp @ dv) - 0.5 * lam**2 * (dp @ dp - ds**2)
-    acc, active = _filter(pos, vel, [[0.0, 0.0], [0.0, 0.0]], impaired=[False, True], achieved=[[0.0, 0.0], [-0.5, 0.0]])
+    acc, active = _filter(pos, vel, [[0.0, 0.0], [0.0, 0.0]], impaired=[False, True],
+                          achieved=[[0.0, 0.0], [-0.5, 0.0]])
     assert dp @ acc[0] == pytest.approx(dp @ np.array([-0.5, 0.0]) + rhs)  # all of it, against what the other does
     recip, _ = _filter(pos, vel, [[0.0, 0.0], [0.0, 0.0]])
     assert acc[0, 0] < recip[0, 0] < 0  # brakes harder than with a cooperative neighbour

@@ -1,6 +1,6 @@
 """The reference-policy issue's acceptance cases, measured (a benchmark script, not a test).
 
-    python docs/scripts/reference_acceptance.py [--episodes 20]
+    python docs/scripts/reference_acceptance.py [--episodes 20] [--fault-free 40]
 
 Every case flies the ``random_faults`` formation (looping leader: faults strike during manoeuvres) with its
 turbulence, sensor noise, battery sag and parameter uncertainty (+-5 % mass, +-10 % inertia, +-3 % motor gains),
@@ -8,9 +8,10 @@ plus the ``wind`` scenario's mean wind (1.0, 0.5, 0) m/s and turbulence sigma (0
 large-swarm case, which is ``large_swarm`` with 30 % packet loss. Paired episodes (seeds 700..), batched
 (``baselines.batched_eval.run_batch``). Prints per case and policy: the faulty followers' crash rate, their
 post-fault height RMSE (mean over episodes, with the ratio to ``oracle_ftc``), the swarm crash rate and the
-number of followers lost to collisions. The issue's bar: ``smo_ftc`` survives every seed of the single-motor
-cases with a post-fault height RMSE within 3x the oracle's, zero collisions in the large swarm, and beats
-``nominal`` on every case.
+number of followers lost to collisions. Then every shipped scenario flown with its faults off (``--fault-free``
+episodes each, a quarter of them for ``large_swarm``; seeds 300..): the followers lost to collisions. The issue's
+bar: ``smo_ftc`` survives every seed of the single-motor cases with a post-fault height RMSE within 3x the
+oracle's, zero collisions in the large swarm and in fault-free flight, and beats ``nominal`` on every case.
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ import argparse
 import numpy as np
 
 from baselines.batched_eval import run_batch
-from swarm_env import FaultProcess, FaultSpec, Turbulence
+from swarm_env import SCENARIOS, FaultProcess, FaultSpec, Turbulence
 
 WIND = dict(wind=(1.0, 0.5, 0.0), turbulence=Turbulence(sigma=(0.3, 0.3, 0.15)))
 
@@ -47,6 +48,7 @@ POLICIES = ("smo_ftc", "nominal", "oracle_ftc")
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--episodes", type=int, default=20)
+    ap.add_argument("--fault-free", type=int, default=40, help="episodes per shipped scenario with faults off")
     args = ap.parse_args()
     for case, (scenario, overrides) in CASES.items():
         episodes = max(4, args.episodes // 4) if scenario == "large_swarm" else args.episodes
@@ -63,6 +65,14 @@ def main() -> None:
             print(f"  {p:11s} faulty crash rate {v['faulty_crash']:.3f}, post-fault height RMSE "
                   f"{100 * v['h_rmse']:.2f} cm ({v['h_rmse'] / oracle:.1f}x oracle), swarm crash rate "
                   f"{v['crash']:.3f}, collisions {v['collisions']}")  # fmt: skip
+    print(f"\nfault-free flight (faults off; {args.fault_free} episodes per scenario, large_swarm a quarter; "
+          "seeds 300..)")
+    for scenario in SCENARIOS:
+        episodes = max(4, args.fault_free // 4) if scenario == "large_swarm" else args.fault_free
+        lost = {p: run_batch(p, scenario, episodes, seed=300, faults=None) for p in POLICIES}
+        print(f"  {scenario:18s} " + ", ".join(
+            f"{p} {int((r.status == 4).sum())} collided / {int((r.status != 0).sum())} lost of {r.status.size}"
+            for p, r in lost.items()))  # fmt: skip
 
 
 if __name__ == "__main__":
