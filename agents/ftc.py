@@ -9,9 +9,10 @@ Policies (``agents.make(name, env)``):
 
 Compensation, the well-posed form of Eq. 55-56 for thrust faults: a motor with effectiveness
 ``lambda`` and bias ``b`` produces ``lambda F + b``, so commanding ``(F_des - b_hat) / lambda_hat`` restores
-the desired thrust; the observer's estimate ``f_hat = F_eff - F`` is used in its multiplicative form
-(``lambda_hat = 1 + f_hat / F``) for the motors it has flagged, saturated to ``[0, F_max]``; the allocation
-works within the produced-thrust range each fault leaves. The paper's ``-B^T (B B^T)^-1 (D Phi + E f)``
+the desired thrust; for the motors it has flagged the observer supplies ``(lambda_hat, b_hat)`` by fault kind
+(a gain, an offset, a motor that does not respond, an intermittent one; ``QuadReducedOrderSMO.model``), the
+command is saturated to ``[0, F_max]``, and the allocation works within the produced-thrust range each fault
+leaves. The paper's ``-B^T (B B^T)^-1 (D Phi + E f)``
 needs ``B B^T`` invertible, which fails for the tall ``B`` (16 x 4); the per-motor inverse is the exact
 solution for faults on the thrusts.
 """
