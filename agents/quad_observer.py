@@ -399,16 +399,13 @@ def _observer_kernel(idx, Y, U, started, F, y_prev, y_hat, e_prev, v_prev, u_eq,
             # an intermittent motor (raised again after a healthy spell): its gate, read each step against the midpoint
             # between healthy and its faulty level, that level averaged over its active spells
             showing = detected[k, c] and dev > thr
-            if recur[k, c] < 1:
-                if showing:
-                    lam_lo[k, c] = lam if was_showing[k, c] == 0 else lam_lo[k, c] + beta_lo * (lam - lam_lo[k, c])
-            gate = False
+            if recur[k, c] < 1 and showing:
+                lam_lo[k, c] = lam if was_showing[k, c] == 0 else lam_lo[k, c] + beta_lo * (lam - lam_lo[k, c])
+            was_showing[k, c] = 1 if showing else 0
             if recur[k, c] >= 1 and not dead[k, c]:
                 gate = lam < 0.5 * (1.0 + lam_lo[k, c])
                 if gate:
                     lam_lo[k, c] += beta_lo * (lam - lam_lo[k, c])
-            was_showing[k, c] = 1 if showing else 0
-            if recur[k, c] >= 1 and not dead[k, c]:
                 # halfway between healthy and the faulty level: the gate reading lags each switch by the filter,
                 # and a wrong reading then costs at most half the fault either way (the robust inner loop the rest)
                 clam_out[j, c] = 0.5 * (1.0 + max(lam_lo[k, c], LAM_MIN)) if gate else 1.0

@@ -188,21 +188,20 @@ def bench_policy(seconds: float, repeats: int, emit) -> None:
     print("observer update alone (SMO step, reconstruction, detection), per agent:")
     env, frames = recorded[16]
     p = env.params
-    for cls in (QuadReducedOrderSMO,):
-        for batch in (2, 64, 1024):
-            ob = cls(p, env.sim.control_dt)
-            ob.reset(batch)
-            idx = np.arange(batch)
-            y = np.tile(np.stack(list(frames[50][0].values()))[:, :12], (batch // 16 + 1, 1))[:batch]
-            u = np.full((batch, 4), p.hover_thrust)
+    for batch in (2, 64, 1024):
+        ob = QuadReducedOrderSMO(p, env.sim.control_dt)
+        ob.reset(batch)
+        idx = np.arange(batch)
+        y = np.tile(np.stack(list(frames[50][0].values()))[:, :12], (batch // 16 + 1, 1))[:batch]
+        u = np.full((batch, 4), p.hover_thrust)
 
-            def work(ob=ob, idx=idx, y=y, u=u, batch=batch) -> int:
-                ob.update(idx, y, u)
-                return batch
+        def work(ob=ob, idx=idx, y=y, u=u, batch=batch) -> int:
+            ob.update(idx, y, u)
+            return batch
 
-            us = 1e6 / _timed(work, seconds / 2, repeats)
-            print(f"  batch {batch:>4}: {us:6.2f} us per agent")
-            emit(dict(bench="observer", batch=batch, us_per_agent=us))
+        us = 1e6 / _timed(work, seconds / 2, repeats)
+        print(f"  batch {batch:>4}: {us:6.2f} us per agent")
+        emit(dict(bench="observer", batch=batch, us_per_agent=us))
 
 
 def bench_vec(seconds: float, repeats: int, emit) -> None:
