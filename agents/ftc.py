@@ -61,23 +61,26 @@ def fault_limits_one(lam, bias, active, fmax, lo, hi):
 
 
 @nb.njit(cache=True)
-def compensate_one(F_eff, lam, bias, active, fmax, out):
+def compensate_one(F_eff, lam, bias, active, fmax, hold, out):
     """Eq. 55-56 for thrust faults: the commands that make motors with effectiveness ``lam`` and bias ``bias``
-    produce ``F_eff`` where ``active``, ``(F_eff - b) / lambda``; saturated to ``[0, F_max]``. A motor that no
-    longer responds keeps the desired value (its command does not matter)."""
+    produce ``F_eff`` where ``active``, ``(F_eff - b) / lambda``; saturated to ``[0, F_max]``. A motor taken for
+    one that no longer responds is commanded ``hold`` (the hover thrust): its command does not matter if it is
+    right, and if it is wrong a steady command keeps the motor at a steady thrust that the observer then reads
+    (commanding the thrust it was believed to produce would walk a responding weak motor down to zero), or shows
+    it switching (an intermittent one), which releases the latch (``agents.quad_observer``)."""
     for i in range(4):
         c = F_eff[i]
-        if active[i] and lam[i] >= LAM_DEAD:
-            c = (F_eff[i] - bias[i]) / min(lam[i], 2.0)
+        if active[i]:
+            c = hold if lam[i] < LAM_DEAD else (F_eff[i] - bias[i]) / min(lam[i], 2.0)
         out[i] = min(max(c, 0.0), fmax)
 
 
-def compensate(F_eff, lam_hat, bias_hat, active, fmax: float):
+def compensate(F_eff, lam_hat, bias_hat, active, fmax: float, hold: float = 0.0):
     """Array form of :func:`compensate_one`: commands (k, 4) [N]."""
     F_eff = np.asarray(F_eff, dtype=float)
     out = np.empty_like(F_eff)
     for k in range(out.shape[0]):
-        compensate_one(F_eff[k], lam_hat[k], bias_hat[k], active[k], fmax, out[k])
+        compensate_one(F_eff[k], lam_hat[k], bias_hat[k], active[k], fmax, hold, out[k])
     return out
 
 
@@ -124,7 +127,7 @@ def _inner_kernel(idx, obs, cols, acc, psi_refs, vw, lam, bias, active, dt, fg, 
         # saturation-aware allocation in produced thrust, within the limits the estimated faults leave
         fault_limits_one(lam[j], bias[j], active[j], fmax, lo, hi)
         saturated[k] = allocate_one(wrench[0], wrench[1], wrench[2], wrench[3], Minv, lo, hi, Fdes_out[j])
-        compensate_one(Fdes_out[j], lam[j], bias[j], active[j], fmax, cmd_out[j])
+        compensate_one(Fdes_out[j], lam[j], bias[j], active[j], fmax, 0.25 * m * g, cmd_out[j])
         for c in range(4):
             yref_out[j, c] = y_ref[c]
 
@@ -142,7 +145,8 @@ class FTCCascade(Policy):
 
     name = "nominal"
     observer_cls = None
-    slot_state = ("saturated", "lam_hat", "bias_hat", "detected", "acc_prev", "vel_prev", "dist_hat", "dist_started")
+    slot_state = ("saturated", "lam_hat", "bias_hat", "detected", "acc_prev", "vel_prev", "dist_hat", "dist_started",
+                  "fdes_prev")
 
     def __init__(self, env, formation_gains: FormationGains | None = None, ismc_gains: ISMCGains | None = None,
                  observer_gains: ObserverGains | None = None, separation: SeparationGains | None = None,
@@ -172,6 +176,7 @@ class FTCCascade(Policy):
         self.vel_prev = np.zeros((n, 2))  # the horizontal velocity measured with it [m/s]
         self.dist_hat = np.zeros((n, 2))  # estimated disturbance acceleration: achieved - commanded [m/s^2]
         self.dist_started = np.zeros(n, dtype=bool)
+        self.fdes_prev = np.full((n, 4), np.nan)  # the thrusts the allocation asked for at the last step [N]
         self.last = {}
 
     def _components(self):
@@ -212,6 +217,7 @@ class FTCCascade(Policy):
                       self.ismc.unc, self.ismc.gains.integral_limit, self.ismc.integral, self.ismc.started,
                       self.saturated, m, g, J, kw, Minv, self.fmax, cmd, S, F_des, y_ref)  # fmt: skip
         # the last step's internals, rows in the order of the slots acted for (``slots``)
+        self.fdes_prev[idx] = F_des
         self.last = {"slots": idx.copy(), "S": S, "F_des": F_des, "v_star": vw[:, 0], "w_star": vw[:, 1],
                      "y_ref": y_ref, "acc_ref": acc, "separating": separating}  # fmt: skip
         return cmd
@@ -237,7 +243,10 @@ class SMOFTC(FTCCascade):
 
     def _fault_estimate(self, idx, obs, truth):
         o = split_observation(obs)
-        lam, bias, det = self.observer.update(idx, obs[:, :12], applied_thrust(o, self.fmax))
+        applied = applied_thrust(o, self.fmax)
+        asked = self.fdes_prev[idx]  # what the commands just applied were to produce (a new slot: the commands)
+        asked = np.where(np.isnan(asked), applied, asked)
+        lam, bias, det = self.observer.update(idx, obs[:, :12], applied, desired=asked)
         self.lam_hat[idx], self.bias_hat[idx], self.detected[idx] = lam, bias, det
         return self.observer.model
 

@@ -165,11 +165,13 @@ class ObserverGains:
         id_min_s: the fit's minimum data span [s] after an alarm before it is used.
         excitation_min: the minimum standard deviation of the nominal thrust over the fit, relative to ``F_max``,
             for the slope to mean anything (the command must have moved).
-        dead_slope: a flagged, excited motor whose produced thrust spreads less than this fraction of its nominal
-            thrust's spread over the fit, for ``dead_hold_s`` [s], does not respond to its command (so does one that
-            produces over 20 % of ``F_max`` while its command sits below 5 %): latched as stuck, float (produced thrust
-            below 10 % of ``F_max``) or hard-over (above 90 %) for the rest of the episode, and allocated around at
-            its produced thrust.
+        dead_slope: a flagged motor whose produced thrust spreads less than this fraction of the spread of the
+            thrust asked of it (``update(..., desired=)``; at least ``excitation_min``) over the fit, for
+            ``dead_hold_s`` [s], does not respond to its command (so does one that produces more than 1.5 times its
+            nominal thrust plus 20 % of ``F_max``, or under 5 % of ``F_max`` while its command is over 30 %):
+            latched as stuck, float (produced thrust below 10 % of ``F_max``) or hard-over (above 90 %), allocated
+            around at its produced thrust and commanded a steady thrust; released if its produced thrust then
+            spreads as much as ``excitation_min`` (it responds after all).
         intermittent_calm_s: a motor raised again after looking healthy (``|d_i|`` below half the threshold) for at
             least this long [s] since its last alarm is intermittent.
         intermittent_level_s: time constant [s] of the average of an intermittent motor's effectiveness over its
@@ -208,12 +210,24 @@ class ObserverGains:
 
 
 @nb.njit(cache=True)
-def _observer_kernel(idx, Y, U, started, F, y_prev, y_hat, e_prev, v_prev, u_eq, f_hat, phi_hat, F_bar, over,
-                     detected, common, thr_dyn, age, offset, model, JM, a_gain, a_inj, rho, delta, alpha, decay, avg,
-                     dt, thr, hold, fmin, eps_j, Mtau, beta, k_cal0, k_cal1, thr_cal, x_lpf, S, dead, dead_t, onsets,
-                     shape, recur, calm_t, calm_s, lam_rep, alpha_r, lam_lo, was_showing, beta_lo, alarm_t, settle, gam,
-                     s1_min, var_min, dead_slope, dead_hold, fmax, lam_out, bias_out, det_out, clam_out, cbias_out,
-                     act_out, kind_out):  # fmt: skip
+def _rotor_step(u, F, decay, avg):
+    """The nominal rotor over one step with the command ``u`` [N] held: its speed (proportional to ``sqrt(F)``)
+    lags the command first order (spin-up or spin-down time constant), thrust ``k_f w^2``. Exact: returns the
+    interval-average thrust and the thrust at the end of the step."""
+    sa = math.sqrt(max(u, 0.0))
+    sb = math.sqrt(max(F, 0.0)) - sa
+    r = 0 if sb < 0.0 else 1  # below the command: spinning up
+    s1 = sa + sb * decay[r]
+    return sa * sa + 2.0 * sa * sb * avg[r, 0] + sb * sb * avg[r, 1], s1 * s1
+
+
+@nb.njit(cache=True)
+def _observer_kernel(idx, Y, U, D, started, F, Fd, xd_lpf, y_prev, y_hat, e_prev, v_prev, u_eq, f_hat, phi_hat, F_bar,
+                     over, detected, common, thr_dyn, age, offset, model, JM, a_gain, a_inj, rho, delta, alpha, decay,
+                     avg, dt, thr, hold, fmin, eps_j, Mtau, beta, k_cal0, k_cal1, thr_cal, x_lpf, S, dead, dead_t,
+                     onsets, shape, recur, calm_t, calm_s, lam_rep, alpha_r, lam_lo, was_showing, beta_lo, alarm_t,
+                     settle, gam, s1_min, var_min, dead_slope, dead_hold, fmax, lam_out, bias_out, det_out, clam_out,
+                     cbias_out, act_out, kind_out):  # fmt: skip
     m, g, J, Jinv, mix, kd, kw = model
     rel = np.empty(4)
     srt = np.empty(4)
@@ -228,9 +242,12 @@ def _observer_kernel(idx, Y, U, started, F, y_prev, y_hat, e_prev, v_prev, u_eq,
         k = idx[j]
         y = Y[j]
         u = U[j]
+        ud = D[j]
         if not started[k]:
             for i in range(4):
                 F[k, i] = u[i]
+                Fd[k, i] = ud[i]
+                xd_lpf[k, i] = 0.0
             for i in range(12):
                 y_prev[k, i] = y[i]
                 y_hat[k, i] = y[i]
@@ -238,15 +255,12 @@ def _observer_kernel(idx, Y, U, started, F, y_prev, y_hat, e_prev, v_prev, u_eq,
                 v_prev[k, i] = 0.0
                 u_eq[k, i] = 0.0
         for i in range(4):
-            # the nominal rotor: its speed (proportional to sqrt(F)) lags its command first order (spin-up or
-            # spin-down time constant), thrust k_f w^2; exact over the step with the command held, and its average
-            sa = math.sqrt(max(u[i], 0.0))
-            sb = math.sqrt(max(F[k, i], 0.0)) - sa
-            r = 0 if sb < 0.0 else 1  # below the command: spinning up
-            Fb[i] = sa * sa + 2.0 * sa * sb * avg[r, 0] + sb * sb * avg[r, 1]
+            # the nominal rotor driven by the command (z1), and by the thrust the controller asked for (what a
+            # responding motor produces once compensated: the reference of the non-responding test)
+            Fb[i], F[k, i] = _rotor_step(u[i], F[k, i], decay, avg)
             F_bar[k, i] = Fb[i]
-            s1 = sa + sb * decay[r]
-            F[k, i] = s1 * s1
+            fbd, Fd[k, i] = _rotor_step(ud[i], Fd[k, i], decay, avg)
+            xd_lpf[k, i] += alpha * (fbd - xd_lpf[k, i])
         # prediction over the last interval: the known dynamics at the measured state (the reduced-order form)
         rb_rates_one(y_prev[k], Fb, m, g, J, Jinv, mix, kd, kw, rates, R)
         # the torque the inertia uncertainty can explain: eps_J / (1 - eps_J) |J omega_dot| per axis, at the
@@ -358,7 +372,7 @@ def _observer_kernel(idx, Y, U, started, F, y_prev, y_hat, e_prev, v_prev, u_eq,
                 onsets[k, c] += 1
                 shape[k, c] = 0
                 alarm_t[k, c] = 0.0
-                for i in range(6):
+                for i in range(8):
                     S[k, c, i] = 0.0
             if detected[k, c]:
                 alarm_t[k, c] += dt
@@ -369,8 +383,11 @@ def _observer_kernel(idx, Y, U, started, F, y_prev, y_hat, e_prev, v_prev, u_eq,
                 S[k, c, 3] += gam * (xc * xc - S[k, c, 3])
                 S[k, c, 4] += gam * (xc * zc - S[k, c, 4])
                 S[k, c, 5] += gam * (zc * zc - S[k, c, 5])
+                S[k, c, 6] += gam * (xd_lpf[k, c] - S[k, c, 6])
+                S[k, c, 7] += gam * (xd_lpf[k, c] ** 2 - S[k, c, 7])
             s1 = S[k, c, 0]
             fitted = s1 >= s1_min
+            mx = mz = 0.0
             excited = False
             still = False
             sse_mult = 0.0
@@ -379,21 +396,42 @@ def _observer_kernel(idx, Y, U, started, F, y_prev, y_hat, e_prev, v_prev, u_eq,
                 mx, mz = S[k, c, 1] / s1, S[k, c, 2] / s1
                 vx = S[k, c, 3] / s1 - mx * mx
                 excited = vx >= var_min
+                # the produced thrust stays put while the thrust asked of it moves: its spread (line or not) is a
+                # small fraction of that one's. Not against the command: compensation moves the command to keep
+                # the produced thrust where it was asked (an intermittent fault switching, an estimate settling),
+                # so a command that moves under a steady produced thrust is what a responding motor shows too
+                md = S[k, c, 6] / s1
+                vd = S[k, c, 7] / s1 - md * md
+                if vd >= var_min:
+                    still = S[k, c, 5] / s1 - mz * mz < dead_slope * dead_slope * vd
                 if excited:
-                    # the produced thrust stays put while the command moves: its spread (line or not) is a small
-                    # fraction of the command's
-                    still = S[k, c, 5] / s1 - mz * mz < dead_slope * dead_slope * vx
                     sse_mult = S[k, c, 5] / s1 - (S[k, c, 4] / s1) ** 2 / max(S[k, c, 3] / s1, 1e-12)
                     sse_add = (S[k, c, 5] - 2.0 * S[k, c, 4] + S[k, c, 3]) / s1 - (mz - mx) ** 2
-            # no effectiveness gives thrust from a command at zero: a motor producing it while its command sits there
-            # (the compensation drove it down) is not responding either (hard-over, stuck high)
-            idle = xc < 0.05 * fmax and zc > 0.2 * fmax
-            if detected[k, c] and ((excited and still) or idle):
+            # a motor producing far more than any credible gain or offset gives from its command (1.5 times it plus
+            # 20 % of F_max; the shipped faults reach 1.15 and 0.6 N) is not responding either: stuck high or
+            # hard-over, its command driven down by a compensation that reads it as over-effective; nor is one
+            # that produces (almost) nothing from a substantial command (float: a 95 % loss and a motor that has
+            # let go cannot be told apart, and neither can be compensated)
+            high = zc > 1.5 * xc + 0.2 * fmax
+            limp = xc > 0.3 * fmax and zc < 0.05 * fmax
+            if detected[k, c] and (still or high or limp):
                 dead_t[k, c] += dt
             else:
                 dead_t[k, c] = max(dead_t[k, c] - dt, 0.0)
-            if dead_t[k, c] >= dead_hold:
-                dead[k, c] = True
+            if not dead[k, c] and dead_t[k, c] >= dead_hold:
+                dead[k, c] = True  # latched; its command is held steady from now on (agents.ftc.compensate_one)
+                for i in range(8):
+                    S[k, c, i] = 0.0  # the fit restarts: the produced thrust's spread under that steady command
+            elif dead[k, c] and fitted and S[k, c, 5] / s1 - mz * mz >= var_min:
+                # under a steady command a stuck, float or hard-over motor's thrust stays put; this one's moved as
+                # much as a fit's excitation (an intermittent fault switching, a weak motor settling at its
+                # command): it responds, the latch is released and its fit restarts
+                dead[k, c] = False
+                dead_t[k, c] = 0.0
+                shape[k, c] = 0
+                alarm_t[k, c] = 0.0
+                for i in range(8):
+                    S[k, c, i] = 0.0
             # what compensation uses, and the kind reported
             kind = 0
             # an intermittent motor (raised again after a healthy spell): its gate, read each step against the midpoint
@@ -461,6 +499,8 @@ class QuadReducedOrderSMO:
         "age",
         "offset",
         "x_lpf",
+        "Fd",
+        "xd_lpf",
         "S",
         "dead",
         "dead_t",
@@ -529,7 +569,10 @@ class QuadReducedOrderSMO:
         self.age = np.zeros(n, dtype=np.int64)  # observer steps since the slot's start
         self.offset = np.zeros((n, 4))  # each motor's take-off trim (relative)
         self.x_lpf = np.zeros((n, 4))  # LPF(F_bar), the regressor of the produced-thrust line [N]
-        self.S = np.zeros((n, 4, 6))  # its weighted moments since the alarm: 1, x, z, x^2, x z, z^2
+        self.Fd = np.zeros((n, 4))  # the nominal rotor driven by the thrust asked for [N]
+        self.xd_lpf = np.zeros((n, 4))  # its LPF(F_bar): the reference of the non-responding test [N]
+        # the weighted moments since the alarm: 1, x, z, x^2, x z, z^2, and of the thrust asked for: xd, xd^2
+        self.S = np.zeros((n, 4, 8))
         self.dead = np.zeros((n, 4), dtype=np.bool_)  # latched: not responding to its command
         self.dead_t = np.zeros((n, 4))  # evidence for it [s]
         self.onsets = np.zeros((n, 4), dtype=np.int64)  # alarms raised so far
@@ -542,9 +585,12 @@ class QuadReducedOrderSMO:
         self.was_showing = np.zeros((n, 4), dtype=np.int64)
         self.kind = np.zeros((n, 4), dtype=np.int64)  # the fault kind reported (swarm_env.FAULT_KINDS codes)
 
-    def update(self, idx, y, u_applied):
+    def update(self, idx, y, u_applied, desired=None):
         """Process the measurements ``y`` (k, 12) of agents ``idx`` taken after the commands ``u_applied``
-        (k, 4) [N] were held over the last control step.
+        (k, 4) [N] were held over the last control step. ``desired`` (k, 4) [N]: the thrust the controller asked
+        each motor to produce with those commands (before compensation; None: the commands themselves, for a
+        controller that does not compensate). A flagged motor whose produced thrust stays put while this moves
+        does not respond to its command.
 
         Returns ``(effectiveness_hat, bias_hat [N], detected)``, each (k, 4): ``f_hat`` in multiplicative
         (``1 + f_hat / F``) and additive form, and the detection/isolation flags. The produced-thrust model for
@@ -559,8 +605,13 @@ class QuadReducedOrderSMO:
         g = self.gains
         fmax = self.params.max_thrust
         fmin = 0.05 * fmax
-        _observer_kernel(idx, np.ascontiguousarray(y, dtype=float), np.ascontiguousarray(u_applied, dtype=float),
-                         self.started, self.F, self.y_prev, self.y_hat, self.e, self.v, self.u_eq,
+        u_applied = np.ascontiguousarray(u_applied, dtype=float)
+        desired = u_applied if desired is None else np.ascontiguousarray(desired, dtype=float)
+        if desired.shape != u_applied.shape:
+            raise ConfigError(f"QuadReducedOrderSMO.update: desired has shape {desired.shape}, the commands "
+                              f"{u_applied.shape}; pass one thrust [N] per motor and agent, or None")
+        _observer_kernel(idx, np.ascontiguousarray(y, dtype=float), u_applied, desired, self.started, self.F,
+                         self.Fd, self.xd_lpf, self.y_prev, self.y_hat, self.e, self.v, self.u_eq,
                          self.f_hat, self.phi_hat, self.F_bar, self.over, self.detected, self.common, self.thr_dyn,
                          self.age, self.offset, self._model, self._JM, g.a, self._a_inj, self._rho, self._delta,
                          self._alpha, self._decay, self._avg, self.dt, g.detect_threshold, g.detect_hold_s, fmin,

@@ -186,6 +186,19 @@ def test_compensation_restores_the_desired_thrust():
     np.testing.assert_allclose(produced, F_des)
 
 
+def test_a_motor_taken_for_dead_gets_a_steady_command():
+    """A motor allocated around as not responding (``lambda = 0``, its produced thrust the bias) is commanded the
+    hold value, not the thrust it was believed to produce: were it a responding weak motor, commanding that thrust
+    would walk it down (``z = lambda c``, then ``c = z``) to zero."""
+    F_des = np.array([[3.0, 3.5, 3.4, 2.1]])
+    lam = np.array([[1.0, 1.0, 1.0, 0.0]])
+    bias = np.array([[0.0, 0.0, 0.0, 2.1]])
+    active = np.array([[False, False, False, True]])
+    hover = 0.25 * P.mass * P.gravity
+    cmd = compensate(F_des, lam, bias, active, P.max_thrust, hold=hover)
+    np.testing.assert_allclose(cmd, [[3.0, 3.5, 3.4, hover]])
+
+
 # --------------------------------------------------------------------------- 6. the quadrotor observer design
 def test_quadrotor_observer_design_conditions():
     dsg = quadrotor_smo_design(P)
@@ -304,26 +317,46 @@ def test_fault_kinds_are_recognised_and_compensated(kind, magnitude, expect):
     assert not (r["kind"][r["t"] < 10.0] != 0).any()
 
 
-def test_a_hard_over_motor_is_recognised_as_not_responding():
-    """A motor at full thrust whatever it is commanded: latched as hard-over within 1 s of the onset, its produced
-    thrust (about F_max) what the allocation works around (the vehicle is not recoverable: yaw is lost)."""
-    r = _kind_run("hard_over")
-    hard = r["kind"] == swarm_env.faults.HARD_OVER
-    assert hard.any() and r["t"][hard][0] < 11.0 and hard[np.argmax(hard):].all()
-    assert r["lam"][hard][0] == 0.0 and r["bias"][hard][0] == pytest.approx(P.max_thrust, abs=0.7)
+@pytest.mark.parametrize("kind, produced", [("hard_over", P.max_thrust), ("float", 0.0)])
+def test_hard_over_and_float_motors_are_recognised_as_not_responding(kind, produced):
+    """A motor at full thrust (hard-over) or at none (float) whatever it is commanded: latched as such within
+    0.5 s of the onset, its produced thrust what the allocation works around (neither vehicle is recoverable
+    with yaw held: its pair's yaw torque cannot be cancelled)."""
+    code = swarm_env.FAULT_KINDS.index(kind)
+    for seed in (0, 1):
+        r = _kind_run(kind, seed=seed)
+        hit = r["kind"] == code
+        assert hit.any() and r["t"][hit][0] < 10.5 and hit[np.argmax(hit):].all()
+        assert r["lam"][hit][0] == 0.0 and r["bias"][hit][0] == pytest.approx(produced, abs=0.7)
 
 
-def test_an_intermittent_motor_is_compensated_only_while_its_fault_shows():
-    """An intermittent loss (0.5 while active): recognised as intermittent after its first healthy spell, then
-    compensated during most of its active time and little of its healthy time."""
-    r = _kind_run("intermittent", 0.5)
-    inter = r["kind"] == swarm_env.faults.INTERMITTENT
-    assert r["status"][-1] == 0 and inter.any()
-    after = r["t"] >= r["t"][inter][0]
-    on, off = after & (r["lam_true"] < 1.0), after & (r["lam_true"] == 1.0)
-    assert on.sum() > 25 and off.sum() > 25
-    assert r["act"][on].mean() > 0.8 and r["act"][off].mean() < 0.25
-    assert not r["others"].any()
+def test_compensation_is_not_taken_for_a_motor_that_does_not_respond():
+    """Closed loop, compensation moves a faulty motor's command to keep its produced thrust where it was asked:
+    an intermittent fault switching on and off swings the command under a steady produced thrust. The
+    non-responding test compares the produced thrust with the thrust asked of the motor, not with its command,
+    and a latched motor, commanded a steady thrust, is released when its produced thrust moves anyway. Measured on
+    the first 100 ``severe_faults`` episodes: intermittent motors reported stuck/float/hard-over during 0.3 % of
+    their time after the onset (against the command: 3.1 %; never released: 4.7 %, and a vehicle lost; with neither,
+    4 of the 100 episodes lost their intermittent vehicle, walked down to zero thrust)."""
+    from baselines.batched_eval import run_batch
+
+    box, kinds = {}, []
+
+    def factory(venv):
+        box["policy"] = agents.make("smo_ftc", venv)
+        return box["policy"]
+
+    res = run_batch(factory, "severe_faults", 100, seed=40000,
+                    probe=lambda sim, k: kinds.append(box["policy"].observer.kind.reshape(sim.num_envs, -1, 4).copy()))
+    faults = box["policy"].env.sim.fault_state()
+    kinds = np.stack(kinds)  # (T, E, N, 4)
+    t = (np.arange(len(kinds)) * res.dt)[:, None]
+    inter = faults["kind"] == swarm_env.faults.INTERMITTENT
+    assert inter.sum() >= 25
+    after = t >= faults["onset_s"][inter][None, :]  # (T, motors)
+    dead = np.isin(kinds[:, inter], (swarm_env.faults.STUCK, swarm_env.faults.FLOAT, swarm_env.faults.HARD_OVER))
+    assert dead[after].mean() < 0.01
+    assert not res.crashed[inter.any(axis=2)].any()
 
 
 def _fly(policy: str, scenario: str, seed: int = 0, **overrides):
