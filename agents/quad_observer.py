@@ -164,7 +164,8 @@ class ObserverGains:
             time constants, would otherwise read as a thrust that does not follow its command).
         id_min_s: the fit's minimum data span [s] after an alarm before it is used.
         excitation_min: the minimum standard deviation of the nominal thrust over the fit, relative to ``F_max``,
-            for the slope to mean anything (the command must have moved).
+            for the slope to mean anything (the command must have moved); also the least spread of the thrust
+            asked of a motor for the non-responding test, and of a latched motor's produced thrust that releases it.
         dead_slope: a flagged motor whose produced thrust spreads less than this fraction of the spread of the
             thrust asked of it (``update(..., desired=)``; at least ``excitation_min``) over the fit, for
             ``dead_hold_s`` [s], does not respond to its command (so does one that produces more than 1.5 times its
