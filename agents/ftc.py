@@ -75,8 +75,9 @@ def compensate_one(F_eff, lam, bias, active, fmax, hold, out):
         out[i] = min(max(c, 0.0), fmax)
 
 
-def compensate(F_eff, lam_hat, bias_hat, active, fmax: float, hold: float = 0.0):
-    """Array form of :func:`compensate_one`: commands (k, 4) [N]."""
+def compensate(F_eff, lam_hat, bias_hat, active, fmax: float, hold: float):
+    """Array form of :func:`compensate_one`: commands (k, 4) [N]; ``hold`` [N] the command of a motor that does
+    not respond (the cascade uses the nominal hover thrust ``m g / 4``)."""
     F_eff = np.asarray(F_eff, dtype=float)
     out = np.empty_like(F_eff)
     for k in range(out.shape[0]):

@@ -358,8 +358,8 @@ def _observer_kernel(idx, Y, U, D, started, F, Fd, xd_lpf, y_prev, y_hat, e_prev
             # the produced-thrust model lambda F + b of a flagged motor (docs/observer.md, "Fault kinds"): a weighted
             # least-squares line through (x, z) since the alarm (after its transient), x = LPF(F_bar) (filtered like
             # the injection), z = LPF(produced) = x + f_hat in the frame of the healthy motors (common mode and trim
-            # removed, so z / x is the motor's own effectiveness); a motor whose z stays put while its command moves
-            # is not responding (stuck, float, hard-over) and is latched as such
+            # removed, so z / x is the motor's own effectiveness); a motor whose z stays put while the thrust asked
+            # of it moves (below) is not responding (stuck, float, hard-over) and is latched as such
             scale = (1.0 + base) * ((1.0 + offset[k, c]) if a_k >= k_cal1 else 1.0)
             x_lpf[k, c] += alpha * (Fb[c] - x_lpf[k, c])
             xc = x_lpf[k, c]  # a healthy motor's produced thrust in that frame (lambda = (1 + r) / scale = z / x)
@@ -608,9 +608,10 @@ class QuadReducedOrderSMO:
         fmin = 0.05 * fmax
         u_applied = np.ascontiguousarray(u_applied, dtype=float)
         desired = u_applied if desired is None else np.ascontiguousarray(desired, dtype=float)
-        if desired.shape != u_applied.shape:
-            raise ConfigError(f"QuadReducedOrderSMO.update: desired has shape {desired.shape}, the commands "
-                              f"{u_applied.shape}; pass one thrust [N] per motor and agent, or None")
+        if desired.shape != u_applied.shape or not np.isfinite(desired).all():
+            what = f"shape {desired.shape}" if desired.shape != u_applied.shape else "a non-finite value"
+            raise ConfigError(f"QuadReducedOrderSMO.update: desired has {what} (the commands: {u_applied.shape}); "
+                              f"pass one finite thrust [N] per motor and agent, or None")
         _observer_kernel(idx, np.ascontiguousarray(y, dtype=float), u_applied, desired, self.started, self.F,
                          self.Fd, self.xd_lpf, self.y_prev, self.y_hat, self.e, self.v, self.u_eq,
                          self.f_hat, self.phi_hat, self.F_bar, self.over, self.detected, self.common, self.thr_dyn,

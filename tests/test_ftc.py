@@ -181,7 +181,7 @@ def test_compensation_restores_the_desired_thrust():
     lam = np.array([[0.6, 1.0, 1.05, 1.0]])
     bias = np.array([[0.0, 0.0, 0.0, -0.3]])
     active = np.array([[True, False, True, True]])
-    cmd = compensate(F_des, lam, bias, active, P.max_thrust)
+    cmd = compensate(F_des, lam, bias, active, P.max_thrust, hold=0.25 * P.mass * P.gravity)
     produced = np.where(active, lam * cmd + bias, cmd)
     np.testing.assert_allclose(produced, F_des)
 
@@ -288,15 +288,17 @@ def _kind_run(kind: str, magnitude=None, seed: int = 0):
     pol.reset(seed=seed)
     rows = []
     while env.agents:
-        obs, _, _, _, infos = env.step(pol.act(obs, infos))
+        actions = pol.act(obs, infos)
+        obs, _, _, _, infos = env.step(actions)
         if "uav_0" not in infos:
             break
         i = pol.index["uav_0"]
         lam, bias, act = pol.observer.model
         info = infos["uav_0"]
         rows.append((info["time_s"], pol.diagnostics()["uav_0"]["fault_kind"][0], lam[i, 0], bias[i, 0], act[i, 0],
-                     info["fault_effectiveness"][0], info["fault_bias"][0], pol.detected[i, 1:].any(), info["status"]))
-    names = ("t", "kind", "lam", "bias", "act", "lam_true", "bias_true", "others", "status")
+                     info["fault_effectiveness"][0], info["fault_bias"][0], pol.detected[i, 1:].any(), info["status"],
+                     (actions["uav_0"][0] + 1.0) * 0.5 * P.max_thrust))
+    names = ("t", "kind", "lam", "bias", "act", "lam_true", "bias_true", "others", "status", "cmd")
     return {k: np.array(v) for k, v in zip(names, zip(*rows, strict=True), strict=True)}
 
 
@@ -328,6 +330,21 @@ def test_hard_over_and_float_motors_are_recognised_as_not_responding(kind, produ
         hit = r["kind"] == code
         assert hit.any() and r["t"][hit][0] < 10.5 and hit[np.argmax(hit):].all()
         assert r["lam"][hit][0] == 0.0 and r["bias"][hit][0] == pytest.approx(produced, abs=0.7)
+        # allocated around, commanded the hover thrust of the policy's nominal model (a steady command)
+        np.testing.assert_allclose(r["cmd"][hit], 0.25 * P.mass * P.gravity, atol=1e-5)
+
+
+def test_an_intermittent_motor_is_compensated_only_while_its_fault_shows():
+    """An intermittent loss (0.5 while active): recognised as intermittent after its first healthy spell, then
+    compensated during most of its active time and little of its healthy time."""
+    r = _kind_run("intermittent", 0.5)
+    inter = r["kind"] == swarm_env.faults.INTERMITTENT
+    assert r["status"][-1] == 0 and inter.any()
+    after = r["t"] >= r["t"][inter][0]
+    on, off = after & (r["lam_true"] < 1.0), after & (r["lam_true"] == 1.0)
+    assert on.sum() > 25 and off.sum() > 25
+    assert r["act"][on].mean() > 0.8 and r["act"][off].mean() < 0.25
+    assert not r["others"].any()
 
 
 def test_compensation_is_not_taken_for_a_motor_that_does_not_respond():
