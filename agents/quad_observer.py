@@ -248,7 +248,6 @@ def _observer_kernel(idx, Y, U, D, started, F, Fd, xd_lpf, y_prev, y_hat, e_prev
             for i in range(4):
                 F[k, i] = u[i]
                 Fd[k, i] = ud[i]
-                xd_lpf[k, i] = 0.0
             for i in range(12):
                 y_prev[k, i] = y[i]
                 y_hat[k, i] = y[i]
@@ -373,8 +372,7 @@ def _observer_kernel(idx, Y, U, D, started, F, Fd, xd_lpf, y_prev, y_hat, e_prev
                 onsets[k, c] += 1
                 shape[k, c] = 0
                 alarm_t[k, c] = 0.0
-                for i in range(8):
-                    S[k, c, i] = 0.0
+                S[k, c, :] = 0.0
             if detected[k, c]:
                 alarm_t[k, c] += dt
             if dead[k, c] or (detected[k, c] and alarm_t[k, c] > settle):  # after the estimate's transient
@@ -421,8 +419,7 @@ def _observer_kernel(idx, Y, U, D, started, F, Fd, xd_lpf, y_prev, y_hat, e_prev
                 dead_t[k, c] = max(dead_t[k, c] - dt, 0.0)
             if not dead[k, c] and dead_t[k, c] >= dead_hold:
                 dead[k, c] = True  # latched; its command is held steady from now on (agents.ftc.compensate_one)
-                for i in range(8):
-                    S[k, c, i] = 0.0  # the fit restarts: the produced thrust's spread under that steady command
+                S[k, c, :] = 0.0  # the fit restarts: the produced thrust's spread under that steady command
             elif dead[k, c] and fitted and S[k, c, 5] / s1 - mz * mz >= var_min:
                 # under a steady command a stuck, float or hard-over motor's thrust stays put; this one's moved as
                 # much as a fit's excitation (an intermittent fault switching, a weak motor settling at its
@@ -431,8 +428,7 @@ def _observer_kernel(idx, Y, U, D, started, F, Fd, xd_lpf, y_prev, y_hat, e_prev
                 dead_t[k, c] = 0.0
                 shape[k, c] = 0
                 alarm_t[k, c] = 0.0
-                for i in range(8):
-                    S[k, c, i] = 0.0
+                S[k, c, :] = 0.0
             # what compensation uses, and the kind reported
             kind = 0
             # an intermittent motor (raised again after a healthy spell): its gate, read each step against the midpoint
