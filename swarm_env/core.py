@@ -36,9 +36,9 @@ from .faults import (
     INTERMITTENT,
     FaultArrays,
     FaultProcess,
-    _fault_fields,
     _fault_specs,
     _faults_from_uniforms,
+    _write_fault_fields,
 )
 from .formation import forward_lateral_one
 from .leader import leader_eval
@@ -163,6 +163,28 @@ def _set_speed_factors(vfac, b, voltage, bparams):
     scale, cap = battery_speed_factors(voltage, bparams)
     vfac[b, 0] = scale
     vfac[b, 1] = min(cap, 1.0)
+
+
+@nb.njit(cache=True)
+def _reset_common(ids, N, init, hover, nominal, wind_mean, state, cmd, alive, status, stamp, steps, vparams, wind,
+                  thrust, vfac, gyro_bias):  # fmt: skip
+    """What every reset env ``ids`` starts from: the initial state ``init`` (N, 16), hover commands and thrusts
+    ``hover`` [N], alive, status ok, no leader packet, step 0, the nominal parameters, the mean wind, full
+    battery speed factors, no gyro bias (flat (E * N, ...) arrays)."""
+    for e in ids:
+        steps[e] = 0
+        for n in range(N):
+            b = e * N + n
+            state[b, :] = init[n]
+            cmd[b, :] = hover
+            alive[b] = True
+            status[b] = 0
+            stamp[b] = 0.0
+            vparams[b, :] = nominal
+            wind[b, :] = wind_mean
+            thrust[b, :] = hover
+            vfac[b, :] = 1.0
+            gyro_bias[b, :] = 0.0
 
 
 @nb.njit(cache=True)
@@ -536,6 +558,7 @@ class SwarmSim:
         self._step_base = np.zeros(E)
         self._leader = np.zeros((E, 9))
         self._seeded = np.zeros(E, dtype=bool)
+        self._all_envs = np.ones(E, dtype=np.bool_)  # the mask of a step's readouts
         self._fault_specs: list[tuple] = [() for _ in range(E)]
         # what every reset starts from: hovering at the formation height, facing the leader's heading, at the
         # configured start positions or the formation slots; a fixed fault schedule as a template
@@ -666,17 +689,9 @@ class SwarmSim:
         E = self.num_envs
         # the parts common to every env, vectorised over the reset envs
         state = self._state.reshape(E, N, 16)
-        state[ids] = self._initial_state
-        self._cmd.reshape(E, N, 4)[ids] = p.hover_thrust
-        self._alive.reshape(E, N)[ids] = True
-        self._status.reshape(E, N)[ids] = 0
-        self._stamp.reshape(E, N)[ids] = 0.0
-        self._steps[ids] = 0
-        self._vparams.reshape(E, N, -1)[ids] = self._nominal_vector
-        self._wind.reshape(E, N, 3)[ids] = self._wind_mean
-        self._thrust.reshape(E, N, 4)[ids] = p.hover_thrust
-        self._vfac.reshape(E, N, 2)[ids] = 1.0
-        self._gyro_bias.reshape(E, N, 3)[ids] = 0.0
+        _reset_common(ids, N, self._initial_state, p.hover_thrust, self._nominal_vector, self._wind_mean,
+                      self._state, self._cmd, self._alive, self._status, self._stamp, self._steps, self._vparams,
+                      self._wind, self._thrust, self._vfac, self._gyro_bias)  # fmt: skip
         if not isinstance(cfg.faults, FaultProcess):
             for name, template in self._fault_template.items():
                 getattr(self._faults, name)[ids] = template
@@ -688,12 +703,13 @@ class SwarmSim:
         u = np.empty((n, N, _U_PER_VEHICLE))
         z = np.empty((n, N, _Z_PER_VEHICLE)) if self._turb_on or cfg.sensor_noise is not None else None
         episode = self._streams.episode
-        for k, e in enumerate(ids):
+        for k, e in enumerate(ids.tolist()):
             rng = episode[e]
             rng.random(out=u[k])
             if z is not None:
                 rng.standard_normal(out=z[k])
-        if n > 1 and np.unique(ids).size < n:  # an env listed twice draws twice, and its last draw stays
+        if n > 1 and not (ids[1:] > ids[:-1]).all() and np.unique(ids).size < n:
+            # an env listed twice draws twice, and its last draw stays
             last = n - 1 - np.unique(ids[::-1], return_index=True)[1]
             ids, u, z, n = ids[last], u[last], None if z is None else z[last], last.size
         # ... turned into the episode's quantities, vectorised over the reset envs
@@ -701,8 +717,7 @@ class SwarmSim:
             self._vparams.reshape(E, N, -1)[ids] = cfg.param_uncertainty.sample(self._nominal_vector, u[..., _U_PARAMS])
         if isinstance(cfg.faults, FaultProcess):
             draw = _faults_from_uniforms(cfg.faults, u[..., _U_FAULTS])
-            for name, value in _fault_fields(draw, self.control_dt, p.max_thrust).items():
-                getattr(self._faults, name)[ids] = value
+            _write_fault_fields(draw, self.control_dt, p.max_thrust, self._faults, ids)
             # FaultSpec objects are built when asked for (fault_specs), not on every reset
             specs = self._fault_specs
             for k, e in enumerate(ids.tolist()):
@@ -718,8 +733,8 @@ class SwarmSim:
                       bat is not None, charge, self._battery_params, self._battery, self._vfac)  # fmt: skip
         mask = np.zeros(self.num_envs, dtype=np.bool_)
         mask[ids] = True
-        self._streams.refill()
-        self._post(mask)
+        self._streams.refill(self._parallel, self._threads)
+        self._post(mask, envs=n)
         self._streams.pos[ids] += 1
 
     # ------------------------------------------------------------------ step
@@ -749,7 +764,7 @@ class SwarmSim:
             )
         np.clip(cmd.reshape(self._B, 4), 0.0, self.params.max_thrust, out=self._cmd)
         st = self._streams
-        st.refill()
+        st.refill(self._parallel, self._threads)
         self._per_env(_pre_step, *self._pre_args)
         np.multiply(self._steps, self.substeps, out=self._step_base, casting="unsafe")
         self._run_parallel(dynamics.physics_parallel if self._parallel else dynamics.physics_serial,
@@ -759,7 +774,7 @@ class SwarmSim:
                           self.params.yaw_coefficient, self._battery, self._battery_params, self.control_dt,
                           self._vfac)  # fmt: skip
         self._steps += 1
-        self._post(np.ones(self.num_envs, dtype=np.bool_), fill=False)
+        self._post(self._all_envs, fill=False)
         st.pos += 1
 
     def set_state(self, state, env_ids=None) -> None:
@@ -788,12 +803,16 @@ class SwarmSim:
             self._status[e * N : (e + 1) * N] = 0
         mask = np.zeros(self.num_envs, dtype=np.bool_)
         mask[ids] = True
-        self._post(mask, noise=False)
+        self._post(mask, noise=False, envs=len(ids))
 
     def _env_ids(self, env_ids) -> np.ndarray:
         """Validated env indices (1-D int64) from ``None`` (all envs), an int or a sequence of ints."""
         if env_ids is None:
             return np.arange(self.num_envs)
+        if isinstance(env_ids, np.ndarray) and env_ids.ndim == 1 and env_ids.dtype == np.int64 and env_ids.size:
+            if env_ids.min() < 0 or env_ids.max() >= self.num_envs:  # the fast path of the vector envs' resets
+                raise ArgumentError(f"env ids {env_ids.tolist()} out of range; valid ids are 0..{self.num_envs - 1}")
+            return env_ids
         ids = np.atleast_1d(np.asarray(env_ids))
         if ids.ndim != 1 or not (ids.dtype.kind in "iu" or (ids.size == 0 and ids.dtype.kind == "f")):
             raise ArgumentError(
@@ -805,10 +824,11 @@ class SwarmSim:
             raise ArgumentError(f"env ids {ids.tolist()} out of range; valid ids are 0..{self.num_envs - 1}")
         return ids
 
-    def _per_env(self, fn, *args) -> None:
+    def _per_env(self, fn, *args, vehicles: int | None = None) -> None:
         """Run a per-env kernel ``fn(lo, hi, *args)`` over all envs: in chunks on the worker pool for big batches
-        (the envs are independent and the kernel releases the GIL), else in one call."""
-        if self._B >= _POOL_MIN_VEHICLES and self._threads != 1:
+        (the envs are independent and the kernel releases the GIL), else in one call. ``vehicles``: how many
+        vehicles the call works on, where not all (a masked kernel: a few reset envs run in one call)."""
+        if (self._B if vehicles is None else vehicles) >= _POOL_MIN_VEHICLES and self._threads != 1:
             if self._parallel:
                 k = min(self.num_envs, 4 * (nb.get_num_threads() if self._threads is None else self._threads))
                 with _threads.numba_threads(self._threads):
@@ -826,12 +846,12 @@ class SwarmSim:
             with _threads.numba_threads(self._threads):
                 fn(*args)
 
-    def _post(self, mask: np.ndarray, noise: bool = True, fill: bool = True) -> None:
-        """Readouts of the envs in ``mask``; ``fill``: a new start (reset, set_state) fills the motion-capture
-        latency buffer with the current sample and delivers it."""
+    def _post(self, mask: np.ndarray, noise: bool = True, fill: bool = True, envs: int | None = None) -> None:
+        """Readouts of the envs in ``mask`` (``envs`` of them; None: all); ``fill``: a new start (reset,
+        set_state) fills the motion-capture latency buffer with the current sample and delivers it."""
         head, noise_args, tail = self._post_args
         self._per_env(_post_step, mask, *head, (self._noise_on and noise, *noise_args[:5], fill, *noise_args[5:]),
-                      tail)  # fmt: skip
+                      tail, vehicles=None if envs is None else envs * self.num_followers)  # fmt: skip
 
     # ------------------------------------------------------------------ readouts
     @property

@@ -143,6 +143,9 @@ class ParamUncertainty:
         """
         u = source.random((num_vehicles, 8)) if isinstance(source, np.random.Generator) else np.asarray(source)
         rel = np.array([self.mass_rel] + [self.inertia_rel] * 3 + [self.motor_gain_rel] * 4)
-        scale = np.ones(u.shape[:-1] + (9,))
-        scale[..., [0, 1, 2, 3, 5, 6, 7, 8]] += -rel + 2.0 * rel * u
+        dev = -rel + 2.0 * rel * u
+        scale = np.empty(u.shape[:-1] + (9,))
+        np.add(1.0, dev[..., :4], out=scale[..., :4])
+        scale[..., 4] = 1.0  # the product of inertia Ixz is kept
+        np.add(1.0, dev[..., 4:], out=scale[..., 5:])
         return nominal * scale

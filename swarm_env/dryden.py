@@ -293,15 +293,22 @@ def dryden_step(x, eps, airspeed, L, sigma, dt, airspeed_min, out_gust):
     V = airspeed
     if not (V >= airspeed_min):
         V = airspeed_min
-    # u: first-order Gauss-Markov, unit variance
-    X = dt * V / L[0]
-    x[0] = math.exp(-X) * x[0] + math.sqrt(process_covariance(X)[0]) * eps[0]
-    out_gust[0] = sigma[0] * x[0]
     # v, w: (y1, z) pairs
+    Xv = dt * V / L[1]
+    fv = second_order_factors(Xv)
+    # u: first-order Gauss-Markov, unit variance: x <- e^-X x + sqrt(1 - e^-2X) eps, where 1 - e^-2X = q11 of
+    # the pair's Qd over the same X, so with L_u = L_v (MIL-F-8785C) the v filter's a and l11 serve it as they are
+    X = dt * V / L[0]
+    if X == Xv:
+        a, l11 = fv[0], fv[1]
+    else:
+        a, l11 = math.exp(-X), math.sqrt(process_covariance(X)[0])
+    x[0] = a * x[0] + l11 * eps[0]
+    out_gust[0] = sigma[0] * x[0]
     for k in range(1, 3):
         i = 2 * k - 1
         X = dt * V / L[k]
-        a, l11, l21, l22 = second_order_factors(X)
+        a, l11, l21, l22 = fv if k == 1 else second_order_factors(X)
         y1 = x[i]
         z = x[i + 1]
         y1n = a * y1 + l11 * eps[i]

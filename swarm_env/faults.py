@@ -40,6 +40,7 @@ import math
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, fields
 
+import numba as nb
 import numpy as np
 
 from ._validate import MAX_EPISODE_S, check_int, check_pair, check_real, from_dict, is_bool, is_real, to_float
@@ -419,8 +420,8 @@ def sample_faults(process: FaultProcess, num_vehicles: int, rng: np.random.Gener
 
 
 def _faults_from_uniforms(process: FaultProcess, u: np.ndarray) -> dict[str, np.ndarray]:
-    """The faults of ``n`` episodes drawn from ``process``, vectorised, from uniforms ``u`` of shape
-    ``(n, N, FAULT_UNIFORMS)`` (layout at :data:`FAULT_UNIFORMS`); every episode only uses its own row.
+    """The faults of ``n`` episodes drawn from ``process``, from uniforms ``u`` of shape ``(n, N,
+    FAULT_UNIFORMS)`` (layout at :data:`FAULT_UNIFORMS`); every episode only uses its own row.
 
     * a vehicle is faulty if ``u0 < vehicle_fault_prob``; above ``max_faulty_vehicles`` faulty vehicles, those
       with the smallest cap keys ``u1`` stay faulty (a uniformly random subset of the faulty ones);
@@ -436,23 +437,61 @@ def _faults_from_uniforms(process: FaultProcess, u: np.ndarray) -> dict[str, np.
     """
     n, N, _ = u.shape
     tables = _kind_tables(process)
-    faulty = u[..., 0] < process.vehicle_fault_prob
     cap = process.max_faulty_vehicles
-    if cap is not None and cap < N:
-        keys = np.where(faulty, u[..., 1], 2.0)
-        faulty &= np.argsort(np.argsort(keys, axis=1), axis=1) < cap
     lo, hi = process.motors_per_vehicle
-    n_motors = np.minimum(lo + (u[..., 2] * (hi - lo + 1)).astype(np.int64), hi)
-    failed = faulty[..., None] & (np.argsort(np.argsort(u[..., 3:7], axis=2), axis=2) < n_motors[..., None])
-    per = u[..., 7:].reshape(n, N, 4, 5)
-    kind = np.minimum(tables["cdf"].searchsorted(per[..., 0], side="right"), len(tables["codes"]) - 1)
-    out = {"failed": failed, "kind": kind, "code": np.where(failed, tables["codes"][kind], NONE).astype(np.int8)}
     olo, ohi = process.onset_s
-    out["onset"] = np.where(failed, olo + (ohi - olo) * per[..., 1], np.inf)
-    for j, name in enumerate(("magnitude", "extra1", "extra2")):
-        lo_k, span_k = tables[name]
-        out[name] = np.where(failed, lo_k[kind] + span_k[kind] * per[..., 2 + j], np.nan)
+    shape = (n, N, 4)
+    out = {"failed": np.empty(shape, dtype=np.bool_), "kind": np.empty(shape, dtype=np.int64),
+           "code": np.empty(shape, dtype=np.int8), "onset": np.empty(shape), "magnitude": np.empty(shape),
+           "extra1": np.empty(shape), "extra2": np.empty(shape)}  # fmt: skip
+    _draw_kernel(u, float(process.vehicle_fault_prob), N if cap is None else min(int(cap), N), int(lo), int(hi),
+                 tables["cdf"], tables["codes"], float(olo), float(ohi), *tables["magnitude"], *tables["extra1"],
+                 *tables["extra2"], *out.values())  # fmt: skip
     return out
+
+
+@nb.njit(cache=True)
+def _draw_kernel(u, prob, cap, lo, hi, cdf, codes, olo, ohi, m_lo, m_span, x1_lo, x1_span, x2_lo, x2_span,
+                 failed, kind, code, onset, magnitude, extra1, extra2):  # fmt: skip
+    """:func:`_faults_from_uniforms`'s draw (``cap`` = N without a cap). A rank is the number of smaller keys
+    (ties by index, as a stable sort; continuous uniforms never tie)."""
+    n, N, _ = u.shape
+    nk = codes.size
+    for e in range(n):
+        for v in range(N):
+            faulty = u[e, v, 0] < prob
+            if faulty and cap < N:
+                rank = 0
+                for w in range(N):
+                    if u[e, w, 0] < prob and (u[e, w, 1] < u[e, v, 1] or (u[e, w, 1] == u[e, v, 1] and w < v)):
+                        rank += 1
+                faulty = rank < cap
+            n_motors = min(lo + np.int64(u[e, v, 2] * (hi - lo + 1)), hi)
+            for m in range(4):
+                rank = 0
+                for j in range(4):
+                    if u[e, v, 3 + j] < u[e, v, 3 + m] or (u[e, v, 3 + j] == u[e, v, 3 + m] and j < m):
+                        rank += 1
+                f = faulty and rank < n_motors
+                b = 7 + 5 * m
+                k = 0
+                while k < nk and cdf[k] <= u[e, v, b]:
+                    k += 1
+                k = min(k, nk - 1)
+                failed[e, v, m] = f
+                kind[e, v, m] = k
+                if f:
+                    code[e, v, m] = codes[k]
+                    onset[e, v, m] = olo + (ohi - olo) * u[e, v, b + 1]
+                    magnitude[e, v, m] = m_lo[k] + m_span[k] * u[e, v, b + 2]
+                    extra1[e, v, m] = x1_lo[k] + x1_span[k] * u[e, v, b + 3]
+                    extra2[e, v, m] = x2_lo[k] + x2_span[k] * u[e, v, b + 4]
+                else:
+                    code[e, v, m] = NONE
+                    onset[e, v, m] = np.inf
+                    magnitude[e, v, m] = np.nan
+                    extra1[e, v, m] = np.nan
+                    extra2[e, v, m] = np.nan
 
 
 @functools.lru_cache(maxsize=64)
@@ -492,29 +531,47 @@ def _fault_specs(process: FaultProcess, draw: dict[str, np.ndarray]) -> list[tup
     return [tuple(s) for s in specs]
 
 
-_LAM_IS_MAGNITUDE = np.isin(np.arange(len(FAULT_KINDS)), (LOE, OVER, INTERMITTENT, INCIPIENT, PROPELLER))
-_LAM_IS_ZERO = np.isin(np.arange(len(FAULT_KINDS)), (STUCK, FLOAT, HARD_OVER))
+def _write_fault_fields(draw: dict[str, np.ndarray], control_dt: float, max_thrust: float, faults: FaultArrays,
+                       ids: np.ndarray) -> None:  # fmt: skip
+    """Write the :class:`FaultArrays` fields of the episodes of :func:`_faults_from_uniforms` into envs ``ids``
+    of ``faults``, as :meth:`FaultArrays.set_fault` writes each fault into a cleared env."""
+    _fault_fields_kernel(draw["code"], draw["magnitude"], draw["onset"], draw["extra1"], draw["extra2"],
+                         control_dt, max_thrust, ids, faults.kind, faults.lam, faults.bias, faults.onset,
+                         faults.inv_ramp, faults.a0, faults.gate, faults.stuck, faults.magnitude, faults.p_off,
+                         faults.p_on, faults.prop)  # fmt: skip
 
 
-def _fault_fields(draw: dict[str, np.ndarray], control_dt: float, max_thrust: float) -> dict[str, np.ndarray]:
-    """The :class:`FaultArrays` fields (n, N, 4) of the episodes of :func:`_faults_from_uniforms`, as
-    :meth:`FaultArrays.set_fault` writes each fault into a cleared env."""
-    code, mag = draw["code"], draw["magnitude"]
-    lam = np.where(_LAM_IS_MAGNITUDE[code], mag, np.where(_LAM_IS_ZERO[code], 0.0, 1.0))
-    bias = np.where(code == BIAS, mag, 0.0)
-    bias[code == HARD_OVER] = max_thrust
-    incipient = code == INCIPIENT
-    inter = code == INTERMITTENT
-    p_off, p_on = np.zeros(code.shape), np.zeros(code.shape)
-    # math.exp, as set_fault (a fixed schedule of the same faults gives bit-identical gates)
-    p_off[inter] = [1.0 - math.exp(-control_dt / s) for s in draw["extra1"][inter].tolist()]
-    p_on[inter] = [1.0 - math.exp(-control_dt / s) for s in draw["extra2"][inter].tolist()]
-    return {
-        "kind": code, "lam": lam, "bias": bias, "onset": draw["onset"],
-        "inv_ramp": np.where(incipient, 1.0 / np.where(incipient, draw["extra1"], 1.0), 0.0),
-        "a0": np.where(incipient, 0.0, 1.0), "gate": np.ones(code.shape), "stuck": (code == STUCK).astype(float),
-        "magnitude": mag, "p_off": p_off, "p_on": p_on, "prop": (code == PROPELLER).astype(float),
-    }  # fmt: skip
+@nb.njit(cache=True)
+def _fault_fields_kernel(code, mag, onset, extra1, extra2, control_dt, max_thrust, ids, f_kind, f_lam, f_bias,
+                         f_onset, f_inv_ramp, f_a0, f_gate, f_stuck, f_magnitude, f_p_off, f_p_on, f_prop):  # fmt: skip
+    """:func:`_write_fault_fields`; ``f_*`` are the FaultArrays fields in declaration order."""
+    n, N, _ = code.shape
+    for r in range(n):
+        e = ids[r]
+        for v in range(N):
+            for m in range(4):
+                c = code[r, v, m]
+                f_kind[e, v, m] = c
+                if c == LOE or c == OVER or c == INTERMITTENT or c == INCIPIENT or c == PROPELLER:
+                    f_lam[e, v, m] = mag[r, v, m]
+                elif c == STUCK or c == FLOAT or c == HARD_OVER:
+                    f_lam[e, v, m] = 0.0
+                else:
+                    f_lam[e, v, m] = 1.0
+                f_bias[e, v, m] = max_thrust if c == HARD_OVER else (mag[r, v, m] if c == BIAS else 0.0)
+                f_onset[e, v, m] = onset[r, v, m]
+                f_inv_ramp[e, v, m] = 1.0 / extra1[r, v, m] if c == INCIPIENT else 0.0
+                f_a0[e, v, m] = 0.0 if c == INCIPIENT else 1.0
+                f_gate[e, v, m] = 1.0
+                f_stuck[e, v, m] = 1.0 if c == STUCK else 0.0
+                f_magnitude[e, v, m] = mag[r, v, m]
+                if c == INTERMITTENT:  # math.exp, as set_fault (a fixed schedule of the same faults: the same gates)
+                    f_p_off[e, v, m] = 1.0 - math.exp(-control_dt / extra1[r, v, m])
+                    f_p_on[e, v, m] = 1.0 - math.exp(-control_dt / extra2[r, v, m])
+                else:
+                    f_p_off[e, v, m] = 0.0
+                    f_p_on[e, v, m] = 0.0
+                f_prop[e, v, m] = 1.0 if c == PROPELLER else 0.0
 
 
 def reference_command(spec: FaultSpec, t: float, command: float, gate: float = 1.0, stuck_command: float = 0.0,

@@ -8,24 +8,106 @@ and the uniforms (intermittent gates, packet drops) drawn every control step. An
 numbers therefore depend only on its own seed, never on the batch it runs in or on other envs being
 reset, and batched runs are bit-identical to unbatched ones.
 
-Step draws are buffered: each env draws a block of steps at once, so the per-step cost is not one
-generator call per env, and large batches refill their blocks on two threads (numpy releases the GIL
-while filling; each generator is only ever used by one thread). Each step generator produces a single
-sequence, so the numbers do not depend on the block size (which depends on the batch size).
+Step draws are buffered: each env draws a block of steps at once, and large batches refill their blocks
+on two threads. Each step generator produces a single sequence, so the numbers do not depend on the block
+size (which depends on the batch size).
+
+The step generators' numbers are made in compiled code (:func:`_fill_normals`, :func:`_fill_uniforms`):
+numpy's SFC64 (O'Neill's "small fast chaotic" generator, as in ``numpy/random/src/sfc64/sfc64.h``) run on
+state arrays, its output turned into doubles as numpy's ``Generator.random`` does and into standard normals by
+numpy's 256-layer ziggurat (``random_standard_normal`` in ``numpy/random/src/distributions``, with the tables
+numba ships for its own port of it). The result is bit for bit ``Generator(SFC64(seq)).standard_normal(...)`` /
+``.random(...)`` (``tests/test_rng.py`` checks millions of draws, the ziggurat's tail and wedges included), at
+about a quarter of numpy's cost per normal here: one call per env and block, not two, and no 16 MiB buffer.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 
+import numba as nb
 import numpy as np
+from numba.np.random._constants import fi_double, ki_double, wi_double, ziggurat_nor_inv_r, ziggurat_nor_r
 
-from ._threads import run_chunks
+from ._threads import numba_threads, run_chunks
 
 SeedLike = int | np.random.SeedSequence | None
 
-_BUFFER_DOUBLES = 1 << 21  # cap of each block buffer: 16 MiB
+_BUFFER_DOUBLES = 1 << 18  # cap of each block buffer: 2 MiB (a block is filled and consumed while in cache)
 _THREADED_REFILL_MIN_ENVS = 64
+
+_KI = np.ascontiguousarray(ki_double, dtype=np.uint64)
+_WI = np.ascontiguousarray(wi_double, dtype=np.float64)
+_FI = np.ascontiguousarray(fi_double, dtype=np.float64)
+_ZIG_R = float(ziggurat_nor_r)
+_ZIG_INV_R = float(ziggurat_nor_inv_r)
+_TO_DOUBLE = 1.0 / 9007199254740992.0  # 2**-53: numpy's next_double, (x >> 11) * 2**-53
+
+
+@nb.njit(inline="always")
+def _sfc64(a, b, c, d):
+    """One step of SFC64 on the state ``(a, b, c, d)`` (``d`` the counter): ``(output, a', b', c', d')``."""
+    out = a + b + d
+    return (out, b ^ (b >> np.uint64(11)), c + (c << np.uint64(3)),
+            ((c << np.uint64(24)) | (c >> np.uint64(40))) + out, d + np.uint64(1))  # fmt: skip
+
+
+@nb.njit(inline="always")
+def _standard_normal(a, b, c, d):
+    """numpy's ziggurat (``random_standard_normal``) on SFC64: ``(x, a', b', c', d')``."""
+    while True:
+        r, a, b, c, d = _sfc64(a, b, c, d)
+        idx = np.intp(r & np.uint64(0xFF))
+        r = r >> np.uint64(8)
+        rabs = (r >> np.uint64(1)) & np.uint64(0x000FFFFFFFFFFFFF)
+        x = np.float64(rabs) * _WI[idx]
+        if r & np.uint64(1):
+            x = -x
+        if rabs < _KI[idx]:
+            return x, a, b, c, d  # 99.3 % of draws
+        if idx == 0:  # the tail beyond r
+            while True:
+                u, a, b, c, d = _sfc64(a, b, c, d)
+                xx = -_ZIG_INV_R * np.log1p(-(np.float64(u >> np.uint64(11)) * _TO_DOUBLE))
+                u, a, b, c, d = _sfc64(a, b, c, d)
+                yy = -np.log1p(-(np.float64(u >> np.uint64(11)) * _TO_DOUBLE))
+                if yy + yy > xx * xx:
+                    if (rabs >> np.uint64(8)) & np.uint64(1):
+                        return -(_ZIG_R + xx), a, b, c, d
+                    return _ZIG_R + xx, a, b, c, d
+        else:  # a wedge
+            u, a, b, c, d = _sfc64(a, b, c, d)
+            if (_FI[idx - 1] - _FI[idx]) * (np.float64(u >> np.uint64(11)) * _TO_DOUBLE) + _FI[idx] < np.exp(
+                -0.5 * x * x
+            ):
+                return x, a, b, c, d
+
+
+@nb.njit(cache=True, nogil=True)
+def _fill_normals(state, envs, out):
+    """``out[e]`` (block, W) <- the next standard normals of env ``e``'s SFC64 ``state[e]`` (4,) uint64, for each
+    ``e`` in ``envs``, row-major (the order numpy's ``standard_normal(out=out[e])`` fills)."""
+    for e in envs:
+        a, b, c, d = state[e, 0], state[e, 1], state[e, 2], state[e, 3]
+        o = out[e]
+        for i in range(o.shape[0]):
+            for j in range(o.shape[1]):
+                o[i, j], a, b, c, d = _standard_normal(a, b, c, d)
+        state[e, 0], state[e, 1], state[e, 2], state[e, 3] = a, b, c, d
+
+
+@nb.njit(cache=True, nogil=True)
+def _fill_uniforms(state, envs, out):
+    """``out[e]`` (block, W) <- the next uniforms in [0, 1) of env ``e``'s SFC64 ``state[e]``, for each ``e`` in
+    ``envs`` (numpy's ``Generator.random``: ``(x >> 11) 2**-53``)."""
+    for e in envs:
+        a, b, c, d = state[e, 0], state[e, 1], state[e, 2], state[e, 3]
+        o = out[e]
+        for i in range(o.shape[0]):
+            for j in range(o.shape[1]):
+                r, a, b, c, d = _sfc64(a, b, c, d)
+                o[i, j] = np.float64(r >> np.uint64(11)) * _TO_DOUBLE
+        state[e, 0], state[e, 1], state[e, 2], state[e, 3] = a, b, c, d
 
 
 def seed_sequences(seed, count: int) -> list[np.random.SeedSequence]:
@@ -53,6 +135,18 @@ def seed_sequences(seed, count: int) -> list[np.random.SeedSequence]:
     raise TypeError(f"seed must be None, an int, a SeedSequence or a sequence of them, got {type(seed).__name__}")
 
 
+@nb.njit(cache=True, parallel=True)
+def _fill_chunks(k, envs, nstate, normals, ustate, uniforms):
+    """Both fills for ``envs`` in ``k`` contiguous chunks over numba's threads (envs are independent)."""
+    n = envs.size
+    for c in nb.prange(k):
+        part = envs[c * n // k : (c + 1) * n // k]
+        if normals.shape[2]:
+            _fill_normals(nstate, part, normals)
+        if uniforms.shape[2]:
+            _fill_uniforms(ustate, part, uniforms)
+
+
 class RandomStreams:
     """Episode and step generators for ``num_envs`` envs with block-buffered step draws.
 
@@ -69,8 +163,9 @@ class RandomStreams:
         width = max(1, normal_width + uniform_width)
         self.block = int(np.clip(_BUFFER_DOUBLES // (num_envs * width), 1, 256))
         self.episode: list[np.random.Generator | None] = [None] * num_envs
-        self._normal: list[np.random.Generator | None] = [None] * num_envs
-        self._uniform: list[np.random.Generator | None] = [None] * num_envs
+        # the two step generators' SFC64 states (a, b, c, counter), run by _fill_normals / _fill_uniforms
+        self._normal = np.zeros((num_envs, 4), dtype=np.uint64)
+        self._uniform = np.zeros((num_envs, 4), dtype=np.uint64)
         self.normals = np.zeros((num_envs, self.block, normal_width))
         self.uniforms = np.zeros((num_envs, self.block, uniform_width))
         self.pos = np.full(num_envs, self.block, dtype=np.int64)  # block exhausted: refill on next use
@@ -79,25 +174,32 @@ class RandomStreams:
         for e, ss in zip(env_ids, seeds, strict=True):
             ep, sn, su = ss.spawn(3)
             self.episode[e] = np.random.Generator(np.random.PCG64(ep))
-            self._normal[e] = np.random.Generator(np.random.SFC64(sn))
-            self._uniform[e] = np.random.Generator(np.random.SFC64(su))
+            self._normal[e] = np.random.SFC64(sn).state["state"]["state"]
+            self._uniform[e] = np.random.SFC64(su).state["state"]["state"]
             self.pos[e] = self.block
 
     def is_seeded(self, e: int) -> bool:
         return self.episode[e] is not None
 
-    def refill(self) -> None:
-        """Make row ``pos[e]`` of every env's block valid (draws the next block where exhausted)."""
+    def refill(self, parallel: bool = False, threads: int | None = None) -> None:
+        """Make row ``pos[e]`` of every env's block valid (draws the next block where exhausted). Many envs at once
+        are filled on two threads: numba's (``parallel``, on ``threads`` of them, None: the caller's count, as
+        :class:`~swarm_env.core.SwarmSim` runs its kernels) or else the worker pool (the fills release the GIL)."""
         todo = np.flatnonzero(self.pos >= self.block)
         if todo.size >= _THREADED_REFILL_MIN_ENVS:
-            run_chunks(lambda lo, hi: self._refill_envs(todo[lo:hi]), todo.size)
+            if parallel:
+                with numba_threads(threads):
+                    k = min(todo.size, 4 * nb.get_num_threads())
+                    _fill_chunks(k, todo, self._normal, self.normals, self._uniform, self.uniforms)
+                self.pos[todo] = 0
+            else:
+                run_chunks(lambda lo, hi: self._refill_envs(todo[lo:hi]), todo.size)
         elif todo.size:
             self._refill_envs(todo)
 
     def _refill_envs(self, envs: np.ndarray) -> None:
-        for e in envs:
-            if self.normal_width:
-                self._normal[e].standard_normal(out=self.normals[e])
-            if self.uniform_width:
-                self._uniform[e].random(out=self.uniforms[e])
-            self.pos[e] = 0
+        if self.normal_width:
+            _fill_normals(self._normal, envs, self.normals)
+        if self.uniform_width:
+            _fill_uniforms(self._uniform, envs, self.uniforms)
+        self.pos[envs] = 0

@@ -80,6 +80,38 @@ def _residual_commands(actions, base, active, hover, fmax, scale, out):
                     out[e, n, k] = hover
 
 
+@nb.njit(cache=True)
+def _slot_outputs(active, rew, obs, term, trunc, obs_buf, obs_out, rewards, dones, frozen):
+    """One pass over the (E, N) slots after a task step: ``frozen`` (E * N,) = not ``active`` (crashed before
+    this step); for the active slots ``rewards`` = the task's reward, ``obs_buf`` = the new observation and
+    ``dones`` = terminated or truncated, after which the slot is no longer ``active``; frozen slots get reward
+    0, keep their observation and are not done. ``obs_out`` (E * N, D) gets ``obs_buf``. Returns the number of
+    done slots."""
+    E, N = active.shape
+    D = obs.shape[2]
+    count = 0
+    for e in range(E):
+        for n in range(N):
+            i = e * N + n
+            if active[e, n]:
+                frozen[i] = False
+                rewards[i] = rew[e, n]
+                for j in range(D):
+                    obs_buf[e, n, j] = obs[e, n, j]
+                d = term[e, n] or trunc[e, n]
+                dones[i] = d
+                if d:
+                    active[e, n] = False
+                    count += 1
+            else:
+                frozen[i] = True
+                rewards[i] = 0.0
+                dones[i] = False
+            for j in range(D):
+                obs_out[i, j] = obs_buf[e, n, j]
+    return count
+
+
 def _check_base(config: ScenarioConfig, base_policy, face: str) -> None:
     if config.action_mode == "residual" and base_policy is None:
         raise ConfigError(
@@ -237,6 +269,7 @@ class SwarmVecEnv(_Batched, VecEnv):
         self.num_sim_envs = E
         self.num_slots = E * N
         self._active = np.zeros((E, N), dtype=bool)
+        self._frozen = np.zeros(E * N, dtype=bool)
         self._obs_buf = np.zeros((E, N, self.obs_dim), dtype=np.float32)
         self._pending_seed: int | None = None
         self._actions_in: np.ndarray | None = None
@@ -279,16 +312,16 @@ class SwarmVecEnv(_Batched, VecEnv):
         active = self._active
         self._commands(a, self._obs_buf.reshape(B, D), active)
         task.step(self._cmd_buf)
-        rewards = np.where(active, task.rew, 0.0).reshape(B)
-        np.copyto(self._obs_buf, task.obs, where=active[..., None])  # frozen slots keep their last observation
-        done = (task.terminated | task.truncated) & active
-        frozen = ~active
-        active &= ~done
-        dones = done.reshape(B)
-        infos: list[dict[str, Any]] = [{"frozen": True} if f else {} for f in frozen.reshape(B).tolist()]
-        if dones.any():
+        obs, rewards, dones, frozen = np.empty((B, D), np.float32), np.empty(B), np.empty(B, bool), self._frozen
+        # frozen slots (crashed before this step) keep their last observation; the slots done now leave `active`
+        n_done = _slot_outputs(active, task.rew, task.obs, task.terminated, task.truncated, self._obs_buf, obs,
+                               rewards, dones, frozen)  # fmt: skip
+        infos: list[dict[str, Any]] = [{} for _ in range(B)]
+        for i in np.flatnonzero(frozen).tolist():
+            infos[i]["frozen"] = True
+        if n_done:
             idx = np.flatnonzero(dones)
-            terminal = self._obs_buf.reshape(B, D)[idx].copy()
+            terminal = obs[idx]
             trunc = task.truncated.reshape(B)[idx].tolist()
             steps = np.repeat(task.t, N)[idx].tolist()
             for j, i in enumerate(idx.tolist()):
@@ -301,10 +334,11 @@ class SwarmVecEnv(_Batched, VecEnv):
                 sim.reset(env_ids=ended)
                 task.reset(ended)
                 self._obs_buf[ended] = task.obs[ended]
+                obs.reshape(self.sim.num_envs, N, D)[ended] = task.obs[ended]
                 active[ended] = True
                 if self._base is not None:
                     self._base.reset(slots=(ended[:, None] * N + np.arange(N)).ravel())
-        return self._obs_buf.reshape(B, D).copy(), rewards, dones, infos
+        return obs, rewards, dones, infos
 
     def seed(self, seed: int | None = None) -> Sequence[int | None]:
         if seed is None:

@@ -9,7 +9,18 @@ import numpy as np
 import pytest
 
 from swarm_env import ConfigError, FaultProcess, FaultSpec, ParamUncertainty, QuadParams, SimConfig, SwarmSim
-from swarm_env.faults import COMMAND_FAULTS, FAULT_KINDS, KIND_CODE, reference_command, sample_faults
+from swarm_env.faults import (
+    COMMAND_FAULTS,
+    FAULT_KINDS,
+    FAULT_UNIFORMS,
+    KIND_CODE,
+    FaultArrays,
+    _fault_specs,
+    _faults_from_uniforms,
+    _write_fault_fields,
+    reference_command,
+    sample_faults,
+)
 
 P = QuadParams()
 HOVER = P.hover_thrust
@@ -240,6 +251,35 @@ def test_fault_process_honours_its_ranges_and_weights():
     assert kinds["loss_of_effectiveness"] / n == pytest.approx(0.4, abs=0.03)
     assert kinds["bias"] / n == pytest.approx(0.2, abs=0.03)
     assert kinds["propeller"] / n == pytest.approx(0.2, abs=0.03)
+
+
+def test_drawn_fault_arrays_are_what_set_fault_writes_for_the_drawn_specs():
+    # the batched draw (compiled) against its plain definitions: the cap keeps the faulty vehicles with the
+    # smallest keys, each vehicle fails the motors with the smallest keys, and its arrays are set_fault's
+    proc = FaultProcess(vehicle_fault_prob=0.8, max_faulty_vehicles=2, motors_per_vehicle=(1, 3),
+                        kinds=tuple((k, 1.0) for k in FAULT_KINDS if k != "none"))  # fmt: skip
+    n, N = 300, 5
+    u = np.random.default_rng(1).random((n, N, FAULT_UNIFORMS))
+    draw = _faults_from_uniforms(proc, u)
+    for e in range(n):
+        faulty = np.flatnonzero(u[e, :, 0] < 0.8)
+        keep = set(faulty[np.argsort(u[e, faulty, 1])][:2].tolist())
+        for v in range(N):
+            n_motors = min(1 + int(u[e, v, 2] * 3), 3)
+            expect = np.zeros(4, bool)
+            if v in keep:
+                expect[np.argsort(u[e, v, 3:7])[:n_motors]] = True
+            np.testing.assert_array_equal(draw["failed"][e, v], expect)
+    specs = _fault_specs(proc, draw)
+    assert {s.kind for sp in specs for s in sp} == set(FAULT_KINDS) - {"none"}
+    got, ref = FaultArrays.empty(n + 3, N), FaultArrays.empty(n + 3, N)
+    ids = np.arange(3, n + 3)
+    _write_fault_fields(draw, 0.02, 6.0, got, ids)
+    for e, sp in zip(ids, specs, strict=True):
+        for spec in sp:
+            ref.set_fault(e, spec, 0.02, 6.0)
+    for name in FaultArrays.names():
+        np.testing.assert_array_equal(getattr(got, name), getattr(ref, name), err_msg=name)
 
 
 def test_fault_process_cap_and_reproducibility_through_the_simulator():
