@@ -733,7 +733,7 @@ class SwarmSim:
                       bat is not None, charge, self._battery_params, self._battery, self._vfac)  # fmt: skip
         mask = np.zeros(self.num_envs, dtype=np.bool_)
         mask[ids] = True
-        self._streams.refill(self._parallel, self._threads)
+        self._streams.refill(self._parallel, self._threads, envs=ids)
         self._post(mask, envs=n)
         self._streams.pos[ids] += 1
 
@@ -803,6 +803,7 @@ class SwarmSim:
             self._status[e * N : (e + 1) * N] = 0
         mask = np.zeros(self.num_envs, dtype=np.bool_)
         mask[ids] = True
+        self._streams.refill(self._parallel, self._threads, envs=np.unique(ids))  # the readout's packet drops
         self._post(mask, noise=False, envs=len(ids))
 
     def _env_ids(self, env_ids) -> np.ndarray:
@@ -854,6 +855,17 @@ class SwarmSim:
                       tail, vehicles=None if envs is None else envs * self.num_followers)  # fmt: skip
 
     # ------------------------------------------------------------------ readouts
+    @property
+    def parallel_kernels(self) -> bool:
+        """Whether this simulator runs its kernels on numba's threads (a big batch, a fork-safe threading layer
+        and more than one thread; docs/parallelism.md). Layers above it (the task's kernels) follow it."""
+        return self._parallel
+
+    @property
+    def threads(self) -> int | None:
+        """The ``threads`` argument (clipped to numba's thread count); None: the caller's numba thread count."""
+        return self._threads
+
     @property
     def time(self) -> np.ndarray:
         """(E,) simulation time of each env [s]."""

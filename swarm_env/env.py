@@ -117,6 +117,7 @@ from pettingzoo import ParallelEnv
 from pettingzoo.utils.conversions import parallel_to_aec_wrapper
 from pettingzoo.utils.wrappers import OrderEnforcingWrapper
 
+from ._threads import numba_threads
 from .core import SwarmSim
 from .dynamics import STATUS_COLLISION, STATUS_NAMES
 from .errors import ActionError, ArgumentError, ConfigError, EpisodeEndedError, NotResetError
@@ -268,6 +269,23 @@ def _rewards(ferr, state, cmd, prev_cmd, hover, fmax, w, alive, status, t, episo
             live[e, n] = live[e, n] and alive[e, n]
 
 
+@nb.njit(cache=True, parallel=True)
+def _task_chunks(k, with_rewards, ferr, state, cmd, prev_cmd, hover, fmax, w, alive, status, t, episode_steps, live,
+                 rew, term, trunc, meas, msg, offsets, d, oracle, lam, bias, envs, obs):  # fmt: skip
+    """:func:`_rewards` (if ``with_rewards``) and :func:`_observe` over ``k`` contiguous chunks of the envs in one
+    launch: the envs are independent, so the result is the serial kernels' (``lam``/``bias`` are only read with
+    oracle observations; without, their (1, 1, 4) placeholders slice to nothing and are not read)."""
+    E = ferr.shape[0]
+    for c in nb.prange(k):
+        lo = c * E // k
+        hi = (c + 1) * E // k
+        if with_rewards:
+            _rewards(ferr[lo:hi], state[lo:hi], cmd[lo:hi], prev_cmd[lo:hi], hover, fmax, w, alive[lo:hi],
+                     status[lo:hi], t[lo:hi], episode_steps, live[lo:hi], rew[lo:hi], term[lo:hi], trunc[lo:hi])
+        _observe(meas[lo:hi], msg[lo:hi], offsets, d, cmd[lo:hi], fmax, oracle, lam[lo:hi], bias[lo:hi], envs[lo:hi],
+                 obs[lo:hi])  # fmt: skip
+
+
 _REWARD_TERMS = ("alive", "formation", "height", "tilt", "effort", "effort_rate", "crash", "collision")
 
 
@@ -326,7 +344,7 @@ class TaskLayer:
         self.terminated[ids] = False
         self.truncated[ids] = False
         self.rew[ids] = 0.0
-        self.observe(mask, fault)
+        self._observe(mask, fault, whole=env_ids is None)  # the auto-reset of a few envs: one serial call
 
     def step(self, cmd: np.ndarray, fault: dict | None = None) -> None:
         """Apply thrust commands (E, N, 4) [N] to the simulator, then compute rewards, terminations,
@@ -336,12 +354,19 @@ class TaskLayer:
         self.sim.step(self.cmd)
         self.t += 1
         sim = self.sim
+        if sim.parallel_kernels:
+            self._observe(self._all, fault, with_rewards=True)
+            return
         _rewards(sim.formation_errors, sim.state, self.cmd, self.prev_cmd, self.hover, self.fmax, self.w,
                  sim.alive, sim.status, self.t, self.episode_steps, self.live, self.rew, self.terminated,
                  self.truncated)  # fmt: skip
         self.observe(self._all, fault)
 
     def observe(self, mask: np.ndarray, fault: dict | None = None) -> None:
+        """Fill :attr:`obs` of the envs in ``mask`` from the simulator's readouts."""
+        self._observe(mask, fault)
+
+    def _observe(self, mask: np.ndarray, fault: dict | None, with_rewards: bool = False, whole: bool = True) -> None:
         sim = self.sim
         if self.oracle:
             if fault is None:
@@ -349,6 +374,14 @@ class TaskLayer:
             lam, bias = fault["effectiveness"], fault["bias"]
         else:
             lam = bias = self._no_fault
+        if sim.parallel_kernels and whole:  # a big batch: both kernels in one parallel launch
+            with numba_threads(sim.threads):
+                _task_chunks(min(sim.num_envs, 4 * nb.get_num_threads()), with_rewards, sim.formation_errors,
+                             sim.state, self.cmd, self.prev_cmd, self.hover, self.fmax, self.w, sim.alive, sim.status,
+                             self.t, self.episode_steps, self.live, self.rew, self.terminated, self.truncated,
+                             sim.measurements, sim.leader_messages, sim.desired_offsets, self.d, self.oracle, lam,
+                             bias, mask, self.obs)  # fmt: skip
+            return
         _observe(sim.measurements, sim.leader_messages, sim.desired_offsets, self.d, self.cmd, self.fmax,
                  self.oracle, lam, bias, mask, self.obs)  # fmt: skip
 

@@ -181,11 +181,13 @@ class RandomStreams:
     def is_seeded(self, e: int) -> bool:
         return self.episode[e] is not None
 
-    def refill(self, parallel: bool = False, threads: int | None = None) -> None:
-        """Make row ``pos[e]`` of every env's block valid (draws the next block where exhausted). Many envs at once
-        are filled on two threads: numba's (``parallel``, on ``threads`` of them, None: the caller's count, as
-        :class:`~swarm_env.core.SwarmSim` runs its kernels) or else the worker pool (the fills release the GIL)."""
-        todo = np.flatnonzero(self.pos >= self.block)
+    def refill(self, parallel: bool = False, threads: int | None = None, envs: np.ndarray | None = None) -> None:
+        """Make row ``pos[e]`` of every env's block valid (draws the next block where exhausted), or of the distinct
+        env indices ``envs`` only; when a block is drawn does not change the numbers (each env's rows come in
+        order). Many envs at once are filled on two threads: numba's (``parallel``, on ``threads`` of them, None:
+        the caller's count, as :class:`~swarm_env.core.SwarmSim` runs its kernels) or else the worker pool (the
+        fills release the GIL)."""
+        todo = np.flatnonzero(self.pos >= self.block) if envs is None else envs[self.pos[envs] >= self.block]
         if todo.size >= _THREADED_REFILL_MIN_ENVS:
             if parallel:
                 with numba_threads(threads):

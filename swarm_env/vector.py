@@ -22,6 +22,7 @@ residual mode applies (``clip(base + a * residual_scale * F_max, 0, F_max)``), s
 from __future__ import annotations
 
 from collections.abc import Iterable, Sequence
+from itertools import repeat, starmap
 from typing import Any
 
 import gymnasium
@@ -316,7 +317,7 @@ class SwarmVecEnv(_Batched, VecEnv):
         # frozen slots (crashed before this step) keep their last observation; the slots done now leave `active`
         n_done = _slot_outputs(active, task.rew, task.obs, task.terminated, task.truncated, self._obs_buf, obs,
                                rewards, dones, frozen)  # fmt: skip
-        infos: list[dict[str, Any]] = [{} for _ in range(B)]
+        infos: list[dict[str, Any]] = list(starmap(dict, repeat((), B)))  # B fresh dicts
         for i in np.flatnonzero(frozen).tolist():
             infos[i]["frozen"] = True
         if n_done:
