@@ -65,7 +65,9 @@ def assert_same(a: dict, b: dict) -> None:
         np.testing.assert_array_equal(a[k], b[k], err_msg=k)
 
 
-@pytest.mark.parametrize("num_envs", [5, 64])  # 64 envs x 3 followers uses the multithreaded kernel
+# 64 envs x 3 followers: the multithreaded physics and random-number refill; 342 x 3 >= 1024 vehicles: also the
+# per-env kernels over chunks of envs
+@pytest.mark.parametrize("num_envs", [5, 64, 342])
 def test_batched_and_unbatched_runs_are_bit_identical(num_envs):
     batch = SwarmSim(NOISY, num_envs=num_envs)
     batch.reset(seed=[100 + e for e in range(num_envs)])

@@ -62,12 +62,14 @@ def _fresh(envs: int = BIG_ENVS, steps: int = 12, seed: int = 7, **kw) -> np.nda
 
 @pytest.fixture(scope="module")
 def big_parent():
-    """The parent has run the parallel kernel and the threaded refill pool (and compiled everything)."""
+    """The parent has run the parallel kernels, the random-number refill of >= 64 envs among them, or, without a
+    fork-safe layer, the serial kernel and the threaded refill pool (and compiled everything)."""
     sim = SwarmSim(NOISY, num_envs=BIG_ENVS)
     assert sim._parallel == (_threads.parallel_kernel_allowed() and numba.get_num_threads() > 1)
     sim.reset(seed=7)
     out = _roll(sim, 12)
-    assert _threads._POOL is not None, "the threaded refill did not run"
+    if not sim._parallel:
+        assert _threads._POOL is not None, "the threaded refill did not run"
     assert np.array_equal(out, _fresh()), "not deterministic in the parent"
     return sim, out
 
