@@ -16,7 +16,21 @@ from typing import Any
 import numpy as np
 
 from swarm_env import OBS_LAYOUT
+from swarm_env._threads import run_chunks
 from swarm_env.errors import ConfigError
+
+THREADED_MIN_SLOTS = 512
+"""Batches of at least this many slots run the policies' per-slot kernels on two threads (:func:`per_slot`)."""
+
+
+def per_slot(kernel, rows: int, *args, threaded: bool) -> None:
+    """Run ``kernel(lo, hi, *args)`` over rows ``0..rows-1`` of a call: in contiguous chunks on the worker pool
+    when ``threaded`` (``kernel`` releases the GIL and touches only its rows' slots), else in one call. The rows
+    are independent, so the result is the same either way."""
+    if threaded and rows >= THREADED_MIN_SLOTS:
+        run_chunks(lambda lo, hi: kernel(lo, hi, *args), rows)
+    else:
+        kernel(0, rows, *args)
 
 
 class Policy:
@@ -65,6 +79,10 @@ class Policy:
         self.d = float(unwrapped.config.formation.control_offset)
         self.fmax = self.params.max_thrust
         self._all_slots = np.arange(self.num_slots, dtype=np.int64)
+        # big batches run the per-slot kernels in chunks on the simulator's worker pool, as the simulator does
+        # (not with threads=1; the kernels release the GIL and each slot's state is its own)
+        sim = getattr(unwrapped, "sim", None)
+        self.threaded = sim is not None and sim.threads != 1 and self.num_slots >= THREADED_MIN_SLOTS
         self._full_reset()
 
     # -- interface

@@ -25,7 +25,7 @@ import numpy as np
 from swarm_env import OBS_LAYOUT
 
 from .allocation import allocate_one, tilt_thrust_one
-from .base import Policy, applied_thrust, split_observation
+from .base import Policy, applied_thrust, per_slot, split_observation
 from .ismc import IntegralSMC, ISMCGains, ismc_step_one
 from .outer_loop import FormationGains, FormationLoop, formation_step_one
 from .quad_observer import ObserverGains, QuadReducedOrderSMO
@@ -103,9 +103,9 @@ def _outer_kernel(idx, obs, cols, d, dt, fg, f_int, f_psi, f_init, acc_out, psi_
         vw_out[j, 1] = ws
 
 
-@nb.njit(cache=True)
-def _inner_kernel(idx, obs, cols, acc, psi_refs, vw, lam, bias, active, dt, fg, ig, iunc, ilim, i_int, i_started,
-                  saturated, m, g, J, kw, Minv, fmax, cmd_out, S_out, Fdes_out, yref_out):  # fmt: skip
+@nb.njit(cache=True, nogil=True)
+def _inner_kernel(row0, row1, idx, obs, cols, acc, psi_refs, vw, lam, bias, active, dt, fg, ig, iunc, ilim, i_int,
+                  i_started, saturated, m, g, J, kw, Minv, fmax, cmd_out, S_out, Fdes_out, yref_out):  # fmt: skip
     """Tilt references from the accelerations, inner loop (Eq. 26-31), allocation and compensation (Eq. 55-56)."""
     p0, v0, a0, r0, e0, lp0, lh0, ls0, lw0, s0 = cols
     y_ref = np.empty(4)
@@ -114,7 +114,7 @@ def _inner_kernel(idx, obs, cols, acc, psi_refs, vw, lam, bias, active, dt, fg, 
     lo = np.empty(4)
     hi = np.empty(4)
     layer = np.empty(4)
-    for j in range(idx.size):
+    for j in range(row0, row1):
         k = idx[j]
         o = obs[j]
         _, phi_ref, theta_ref = tilt_thrust_one(acc[j, 0], acc[j, 1], 0.0, o[a0 + 2], m, g, fg[9])
@@ -169,6 +169,7 @@ class FTCCascade(Policy):
         self.saturated = np.zeros(n, dtype=np.int64)
         self.observer = self.observer_cls(self.params, self.dt, self._og) if self.observer_cls else None
         if self.observer is not None:
+            self.observer.threaded = self.threaded
             self.observer.reset(n)
         self.lam_hat = np.ones((n, 4))
         self.bias_hat = np.zeros((n, 4))
@@ -214,9 +215,10 @@ class FTCCascade(Policy):
                               separating)  # fmt: skip
         self.acc_prev[idx] = acc
         self.vel_prev[idx] = vel
-        _inner_kernel(idx, obs, _COLS, acc, psi_refs, vw, lam, bias, active, self.dt, self.outer.vector, self.ismc.G,
-                      self.ismc.unc, self.ismc.gains.integral_limit, self.ismc.integral, self.ismc.started,
-                      self.saturated, m, g, J, kw, Minv, self.fmax, cmd, S, F_des, y_ref)  # fmt: skip
+        per_slot(_inner_kernel, k, idx, obs, _COLS, acc, psi_refs, vw, lam, bias, active, self.dt, self.outer.vector,
+                 self.ismc.G, self.ismc.unc, self.ismc.gains.integral_limit, self.ismc.integral, self.ismc.started,
+                 self.saturated, m, g, J, kw, Minv, self.fmax, cmd, S, F_des, y_ref,
+                 threaded=self.threaded)  # fmt: skip
         # the last step's internals, rows in the order of the slots acted for (``slots``)
         self.fdes_prev[idx] = F_des
         self.last = {"slots": idx.copy(), "S": S, "F_des": F_des, "v_star": vw[:, 0], "w_star": vw[:, 1],

@@ -37,6 +37,7 @@ from swarm_env.errors import ConfigError
 from swarm_env.faults import BIAS, FLOAT, HARD_OVER, INTERMITTENT, LOE, OVER, STUCK
 from swarm_env.params import QuadParams
 
+from .base import per_slot
 from .smo import SMODesign, design_reduced_order_smo
 
 LAM_MIN = 0.2
@@ -222,13 +223,13 @@ def _rotor_step(u, F, decay, avg):
     return sa * sa + 2.0 * sa * sb * avg[r, 0] + sb * sb * avg[r, 1], s1 * s1
 
 
-@nb.njit(cache=True)
-def _observer_kernel(idx, Y, U, D, started, F, Fd, xd_lpf, y_prev, y_hat, e_prev, v_prev, u_eq, f_hat, phi_hat, F_bar,
-                     over, detected, common, thr_dyn, age, offset, model, JM, a_gain, a_inj, rho, delta, alpha, decay,
-                     avg, dt, thr, hold, fmin, eps_j, Mtau, beta, k_cal0, k_cal1, thr_cal, x_lpf, S, dead, dead_t,
-                     onsets, shape, recur, calm_t, calm_s, lam_rep, alpha_r, lam_lo, was_showing, beta_lo, alarm_t,
-                     settle, gam, s1_min, var_min, dead_slope, dead_hold, fmax, lam_out, bias_out, det_out, clam_out,
-                     cbias_out, act_out, kind_out):  # fmt: skip
+@nb.njit(cache=True, nogil=True)
+def _observer_kernel(row0, row1, idx, Y, U, D, started, F, Fd, xd_lpf, y_prev, y_hat, e_prev, v_prev, u_eq, f_hat,
+                     phi_hat, F_bar, over, detected, common, thr_dyn, age, offset, model, JM, a_gain, a_inj, rho,
+                     delta, alpha, decay, avg, dt, thr, hold, fmin, eps_j, Mtau, beta, k_cal0, k_cal1, thr_cal, x_lpf,
+                     S, dead, dead_t, onsets, shape, recur, calm_t, calm_s, lam_rep, alpha_r, lam_lo, was_showing,
+                     beta_lo, alarm_t, settle, gam, s1_min, var_min, dead_slope, dead_hold, fmax, lam_out, bias_out,
+                     det_out, clam_out, cbias_out, act_out, kind_out):  # fmt: skip
     m, g, J, Jinv, mix, kd, kw = model
     rel = np.empty(4)
     srt = np.empty(4)
@@ -239,7 +240,7 @@ def _observer_kernel(idx, Y, U, D, started, F, Fd, xd_lpf, y_prev, y_hat, e_prev
     b6 = np.empty(6)
     Fb = np.empty(4)
     e = np.empty(12)
-    for j in range(idx.size):
+    for j in range(row0, row1):
         k = idx[j]
         y = Y[j]
         u = U[j]
@@ -519,6 +520,7 @@ class QuadReducedOrderSMO:
         self.dt = dt
         self.gains = g = gains or ObserverGains()
         self.correct = correct_boundary_layer
+        self.threaded = False  # big batches: the kernel in chunks on the worker pool (set by the owning policy)
         if not 0.0 <= g.a * dt < 1.0:
             raise ConfigError(f"ObserverGains.a = {g.a} with dt = {dt} s: need 0 <= a dt < 1 (a < {1.0 / dt:g} /s)")
         self.design = quadrotor_smo_design(params, g.fault_bound, g.disturbance_bound, g.margin)
@@ -608,17 +610,17 @@ class QuadReducedOrderSMO:
             what = f"shape {desired.shape}" if desired.shape != u_applied.shape else "a non-finite value"
             raise ConfigError(f"QuadReducedOrderSMO.update: desired has {what} (the commands: {u_applied.shape}); "
                               f"pass one finite thrust [N] per motor and agent, or None")
-        _observer_kernel(idx, np.ascontiguousarray(y, dtype=float), u_applied, desired, self.started, self.F,
-                         self.Fd, self.xd_lpf, self.y_prev, self.y_hat, self.e, self.v, self.u_eq,
-                         self.f_hat, self.phi_hat, self.F_bar, self.over, self.detected, self.common, self.thr_dyn,
-                         self.age, self.offset, self._model, self._JM, g.a, self._a_inj, self._rho, self._delta,
-                         self._alpha, self._decay, self._avg, self.dt, g.detect_threshold, g.detect_hold_s, fmin,
-                         self._eps_j, self._Mtau, self._beta, self._k_cal[0], self._k_cal[1], g.gain_uncertainty,
-                         self.x_lpf, self.S, self.dead, self.dead_t, self.onsets, self.shape, self.recur, self.calm_t,
-                         g.intermittent_calm_s, self.lam_rep, self._alpha_r, self.lam_lo, self.was_showing,
-                         self._beta_lo, self.alarm_t, g.id_settle_s, self._gam, self._s1_min,
-                         (g.excitation_min * fmax) ** 2, g.dead_slope, g.dead_hold_s, fmax, lam, bias, det, clam, cbias,
-                         act, kind)  # fmt: skip
+        per_slot(_observer_kernel, k, idx, np.ascontiguousarray(y, dtype=float), u_applied, desired, self.started,
+                 self.F, self.Fd, self.xd_lpf, self.y_prev, self.y_hat, self.e, self.v, self.u_eq,
+                 self.f_hat, self.phi_hat, self.F_bar, self.over, self.detected, self.common, self.thr_dyn,
+                 self.age, self.offset, self._model, self._JM, g.a, self._a_inj, self._rho, self._delta,
+                 self._alpha, self._decay, self._avg, self.dt, g.detect_threshold, g.detect_hold_s, fmin,
+                 self._eps_j, self._Mtau, self._beta, self._k_cal[0], self._k_cal[1], g.gain_uncertainty,
+                 self.x_lpf, self.S, self.dead, self.dead_t, self.onsets, self.shape, self.recur, self.calm_t,
+                 g.intermittent_calm_s, self.lam_rep, self._alpha_r, self.lam_lo, self.was_showing,
+                 self._beta_lo, self.alarm_t, g.id_settle_s, self._gam, self._s1_min,
+                 (g.excitation_min * fmax) ** 2, g.dead_slope, g.dead_hold_s, fmax, lam, bias, det, clam, cbias,
+                 act, kind, threaded=self.threaded)  # fmt: skip
         self.kind[idx] = kind
         self.model = (clam, cbias, act)
         return lam, bias, det

@@ -166,3 +166,31 @@ def test_slot_state_lists_every_per_slot_array(name):
         per_slot = {k for k, v in vars(holder).items() if isinstance(v, np.ndarray) and v.ndim and v.shape[0] == 7}
         per_slot -= {"_all_slots"}
         assert per_slot == set(holder.slot_state), (type(holder).__name__, per_slot ^ set(holder.slot_state))
+
+
+def test_big_batches_run_the_per_slot_kernels_in_chunks_with_the_same_result(monkeypatch):
+    """>= THREADED_MIN_SLOTS slots: the observer and inner-loop kernels run over chunks of rows on the worker pool;
+    the episode (observations, estimates, fault kinds) is the one-call run's, bit for bit."""
+    import agents.base
+
+    def run():
+        vec = agents.residual_vec_env("severe_faults", num_envs=300, base="smo_ftc")
+        pol = vec.base_policy
+        vec.seed(3)
+        vec.reset()
+        rng = np.random.default_rng(0)
+        out = []
+        for _ in range(400):  # 8 s: onsets of severe_faults start at 5 s, so detection and compensation too
+            obs, *_ = vec.step(rng.uniform(-0.05, 0.05, (vec.num_envs, 4)).astype(np.float32))
+            out.append((obs, pol.lam_hat.copy(), pol.observer.kind.copy()))
+        return pol, out
+
+    chunked, a = run()
+    assert chunked.threaded and chunked.observer.threaded
+    assert a[-1][2].any()  # some motors are flagged by then
+    monkeypatch.setattr(agents.base, "THREADED_MIN_SLOTS", 10**9)
+    whole, b = run()
+    assert not whole.threaded
+    for x, y in zip(a, b, strict=True):
+        for u, v in zip(x, y, strict=True):
+            np.testing.assert_array_equal(u, v)
