@@ -661,8 +661,8 @@ class SwarmSim:
                 int ``s`` seeds the k-th listed env with ``s + k``; a sequence gives one seed per env.
             env_ids: indices of the envs to reset.
 
-        Draws: each reset env makes one call ``rng.random((N, 38))`` on its own episode generator (and,
-        with turbulence or sensor noise, one call ``rng.standard_normal((N, 8))``), so an env's episode
+        Draws: each reset env draws what one call ``rng.random((N, 38))`` on its own episode generator gives
+        (and, with turbulence or sensor noise, then one call ``rng.standard_normal((N, 8))``), so an env's episode
         depends only on its own seed, never on the other envs reset with it. Row ``j`` is follower ``j``; its
         uniforms are, whether the feature is on or not (turning one off does not shift the other draws):
         ``[0:8]`` parameter uncertainty (:meth:`ParamUncertainty.sample`: mass, Jx, Jy, Jz, 4 motor gains),
@@ -702,12 +702,7 @@ class SwarmSim:
         n = len(ids)
         u = np.empty((n, N, _U_PER_VEHICLE))
         z = np.empty((n, N, _Z_PER_VEHICLE)) if self._turb_on or cfg.sensor_noise is not None else None
-        episode = self._streams.episode
-        for k, e in enumerate(ids.tolist()):
-            rng = episode[e]
-            rng.random(out=u[k])
-            if z is not None:
-                rng.standard_normal(out=z[k])
+        self._streams.episode_draws(ids, u, z)
         if n > 1 and not (ids[1:] > ids[:-1]).all() and np.unique(ids).size < n:
             # an env listed twice draws twice, and its last draw stays
             last = n - 1 - np.unique(ids[::-1], return_index=True)[1]

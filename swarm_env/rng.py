@@ -1,7 +1,7 @@
 """Per-env random streams owned by the simulator.
 
-Each env of a batch has its own :class:`numpy.random.SeedSequence`, spawned into three
-:class:`numpy.random.Generator`: an *episode* generator (PCG64) for draws made at reset (faults,
+Each env of a batch has its own :class:`numpy.random.SeedSequence`, spawned into three generators: an
+*episode* generator (PCG64) for draws made at reset (faults,
 parameter uncertainty, start jitter, initial turbulence and gyro bias) and two *step* generators
 (SFC64, the fastest of numpy's bit generators) for the standard normals (turbulence, sensor noise)
 and the uniforms (intermittent gates, packet drops) drawn every control step. An env's random
@@ -12,13 +12,15 @@ Step draws are buffered: each env draws a block of steps at once, and large batc
 on two threads. Each step generator produces a single sequence, so the numbers do not depend on the block
 size (which depends on the batch size).
 
-The step generators' numbers are made in compiled code (:func:`_fill_normals`, :func:`_fill_uniforms`):
-numpy's SFC64 (O'Neill's "small fast chaotic" generator, as in ``numpy/random/src/sfc64/sfc64.h``) run on
+All numbers are made in compiled code: the episode draws (:func:`_episode_fill`) by numpy's PCG64 (a 128-bit
+LCG with the XSL-RR output, ``numpy/random/src/pcg64/pcg64.h``), the step draws (:func:`_fill_normals`,
+:func:`_fill_uniforms`) by numpy's SFC64 (O'Neill's "small fast chaotic" generator, ``sfc64.h``), each run on
 state arrays, its output turned into doubles as numpy's ``Generator.random`` does and into standard normals by
 numpy's 256-layer ziggurat (``random_standard_normal`` in ``numpy/random/src/distributions``, with the tables
-numba ships for its own port of it). The result is bit for bit ``Generator(SFC64(seq)).standard_normal(...)`` /
-``.random(...)`` (``tests/test_rng.py`` checks millions of draws, the ziggurat's tail and wedges included), at
-about a quarter of numpy's cost per normal here: one call per env and block, not two, and no 16 MiB buffer.
+numba ships for its own port of it). The result is bit for bit what ``numpy.random.Generator(PCG64(seq))`` and
+``Generator(SFC64(seq))`` give for ``random(...)`` and ``standard_normal(...)`` (``tests/test_rng.py`` checks
+millions of draws, the ziggurat's tail and wedges included), at about a quarter of numpy's cost per normal here,
+and one compiled call for all the envs of a reset or a refill instead of one generator call per env.
 """
 
 from __future__ import annotations
@@ -42,6 +44,7 @@ _FI = np.ascontiguousarray(fi_double, dtype=np.float64)
 _ZIG_R = float(ziggurat_nor_r)
 _ZIG_INV_R = float(ziggurat_nor_inv_r)
 _TO_DOUBLE = 1.0 / 9007199254740992.0  # 2**-53: numpy's next_double, (x >> 11) * 2**-53
+_U64 = (1 << 64) - 1
 
 
 @nb.njit(inline="always")
@@ -52,11 +55,36 @@ def _sfc64(a, b, c, d):
             ((c << np.uint64(24)) | (c >> np.uint64(40))) + out, d + np.uint64(1))  # fmt: skip
 
 
+_M32 = np.uint64(0xFFFFFFFF)
+_PCG_MUL_HI = np.uint64(0x2360ED051FC65DA4)  # PCG_DEFAULT_MULTIPLIER_128 (numpy/random/src/pcg64/pcg64.h)
+_PCG_MUL_LO = np.uint64(0x4385DF649FCCF645)
+
+
 @nb.njit(inline="always")
-def _standard_normal(a, b, c, d):
-    """numpy's ziggurat (``random_standard_normal``) on SFC64: ``(x, a', b', c', d')``."""
+def _pcg64(sh, sl, ih, il):
+    """One step of numpy's PCG64 (128-bit LCG, XSL-RR output) on the state ``(sh, sl)`` (high and low 64 bits)
+    with the increment ``(ih, il)``: ``state <- state * PCG_DEFAULT_MULTIPLIER_128 + inc`` (mod 2**128), then
+    ``rotr64(hi ^ lo, hi >> 58)`` of the new state. Returns ``(output, sh', sl', ih, il)``."""
+    # the low 64 x 64 -> 128 bit product from 32-bit halves, then the cross terms into the high word
+    a0, a1, b0, b1 = sl & _M32, sl >> np.uint64(32), _PCG_MUL_LO & _M32, _PCG_MUL_LO >> np.uint64(32)
+    p00, p01, p10 = a0 * b0, a0 * b1, a1 * b0
+    mid = (p00 >> np.uint64(32)) + (p01 & _M32) + (p10 & _M32)
+    hi = a1 * b1 + (p01 >> np.uint64(32)) + (p10 >> np.uint64(32)) + (mid >> np.uint64(32))
+    lo = (mid << np.uint64(32)) | (p00 & _M32)
+    hi += sl * _PCG_MUL_HI + sh * _PCG_MUL_LO
+    lo2 = lo + il
+    hi += ih + (np.uint64(1) if lo2 < lo else np.uint64(0))
+    v = hi ^ lo2
+    rot = hi >> np.uint64(58)
+    return (v >> rot) | (v << ((np.uint64(64) - rot) & np.uint64(63))), hi, lo2, ih, il
+
+
+@nb.njit(inline="always")
+def _standard_normal(nxt, a, b, c, d):
+    """numpy's ziggurat (``random_standard_normal``) on the bit generator step ``nxt`` (:func:`_sfc64` or
+    :func:`_pcg64`) and its state ``(a, b, c, d)``: ``(x, a', b', c', d')``."""
     while True:
-        r, a, b, c, d = _sfc64(a, b, c, d)
+        r, a, b, c, d = nxt(a, b, c, d)
         idx = np.intp(r & np.uint64(0xFF))
         r = r >> np.uint64(8)
         rabs = (r >> np.uint64(1)) & np.uint64(0x000FFFFFFFFFFFFF)
@@ -67,16 +95,16 @@ def _standard_normal(a, b, c, d):
             return x, a, b, c, d  # 99.3 % of draws
         if idx == 0:  # the tail beyond r
             while True:
-                u, a, b, c, d = _sfc64(a, b, c, d)
+                u, a, b, c, d = nxt(a, b, c, d)
                 xx = -_ZIG_INV_R * np.log1p(-(np.float64(u >> np.uint64(11)) * _TO_DOUBLE))
-                u, a, b, c, d = _sfc64(a, b, c, d)
+                u, a, b, c, d = nxt(a, b, c, d)
                 yy = -np.log1p(-(np.float64(u >> np.uint64(11)) * _TO_DOUBLE))
                 if yy + yy > xx * xx:
                     if (rabs >> np.uint64(8)) & np.uint64(1):
                         return -(_ZIG_R + xx), a, b, c, d
                     return _ZIG_R + xx, a, b, c, d
         else:  # a wedge
-            u, a, b, c, d = _sfc64(a, b, c, d)
+            u, a, b, c, d = nxt(a, b, c, d)
             if (_FI[idx - 1] - _FI[idx]) * (np.float64(u >> np.uint64(11)) * _TO_DOUBLE) + _FI[idx] < np.exp(
                 -0.5 * x * x
             ):
@@ -92,7 +120,7 @@ def _fill_normals(state, envs, out):
         o = out[e]
         for i in range(o.shape[0]):
             for j in range(o.shape[1]):
-                o[i, j], a, b, c, d = _standard_normal(a, b, c, d)
+                o[i, j], a, b, c, d = _standard_normal(_sfc64, a, b, c, d)
         state[e, 0], state[e, 1], state[e, 2], state[e, 3] = a, b, c, d
 
 
@@ -135,6 +163,27 @@ def seed_sequences(seed, count: int) -> list[np.random.SeedSequence]:
     raise TypeError(f"seed must be None, an int, a SeedSequence or a sequence of them, got {type(seed).__name__}")
 
 
+@nb.njit(cache=True)
+def _episode_fill(state, envs, u, z):
+    """The reset draws of the k-th env ``envs[k]`` from its PCG64 episode generator ``state[e]`` (hi, lo, inc hi,
+    inc lo): ``u[k]`` uniforms, then ``z[k]`` standard normals (none when ``z`` has no columns), row-major: numpy's
+    ``rng.random(out=u[k])`` then ``rng.standard_normal(out=z[k])``, bit for bit. An env listed twice draws twice."""
+    for k in range(envs.size):
+        e = envs[k]
+        a, b, c, d = state[e, 0], state[e, 1], state[e, 2], state[e, 3]
+        uk = u[k]
+        for i in range(uk.shape[0]):
+            for j in range(uk.shape[1]):
+                r, a, b, c, d = _pcg64(a, b, c, d)
+                uk[i, j] = np.float64(r >> np.uint64(11)) * _TO_DOUBLE
+        if z.shape[2]:
+            zk = z[k]
+            for i in range(zk.shape[0]):
+                for j in range(zk.shape[1]):
+                    zk[i, j], a, b, c, d = _standard_normal(_pcg64, a, b, c, d)
+        state[e, 0], state[e, 1], state[e, 2], state[e, 3] = a, b, c, d
+
+
 @nb.njit(cache=True, parallel=True)
 def _fill_chunks(k, envs, nstate, normals, ustate, uniforms):
     """Both fills for ``envs`` in ``k`` contiguous chunks over numba's threads (envs are independent)."""
@@ -162,7 +211,9 @@ class RandomStreams:
         self.uniform_width = uniform_width
         width = max(1, normal_width + uniform_width)
         self.block = int(np.clip(_BUFFER_DOUBLES // (num_envs * width), 1, 256))
-        self.episode: list[np.random.Generator | None] = [None] * num_envs
+        # the episode generators' PCG64 states (state hi, lo, increment hi, lo), run by _episode_fill
+        self._episode = np.zeros((num_envs, 4), dtype=np.uint64)
+        self._seeded = np.zeros(num_envs, dtype=np.bool_)
         # the two step generators' SFC64 states (a, b, c, counter), run by _fill_normals / _fill_uniforms
         self._normal = np.zeros((num_envs, 4), dtype=np.uint64)
         self._uniform = np.zeros((num_envs, 4), dtype=np.uint64)
@@ -173,13 +224,21 @@ class RandomStreams:
     def seed(self, env_ids: np.ndarray, seeds: list[np.random.SeedSequence]) -> None:
         for e, ss in zip(env_ids, seeds, strict=True):
             ep, sn, su = ss.spawn(3)
-            self.episode[e] = np.random.Generator(np.random.PCG64(ep))
+            pcg = np.random.PCG64(ep).state["state"]
+            self._episode[e] = (pcg["state"] >> 64, pcg["state"] & _U64, pcg["inc"] >> 64, pcg["inc"] & _U64)
+            self._seeded[e] = True
             self._normal[e] = np.random.SFC64(sn).state["state"]["state"]
             self._uniform[e] = np.random.SFC64(su).state["state"]["state"]
             self.pos[e] = self.block
 
     def is_seeded(self, e: int) -> bool:
-        return self.episode[e] is not None
+        return bool(self._seeded[e])
+
+    def episode_draws(self, envs: np.ndarray, u: np.ndarray, z: np.ndarray | None) -> None:
+        """The reset draws of envs ``envs`` from their episode generators (PCG64): for the k-th, ``u[k]`` uniforms
+        in [0, 1) then, unless ``z`` is None, ``z[k]`` standard normals (as ``rng.random(out=u[k])`` and
+        ``rng.standard_normal(out=z[k])`` of ``numpy.random.Generator(PCG64(seq))``, bit for bit)."""
+        _episode_fill(self._episode, envs, u, np.empty((len(envs), 0, 0)) if z is None else z)
 
     def refill(self, parallel: bool = False, threads: int | None = None, envs: np.ndarray | None = None) -> None:
         """Make row ``pos[e]`` of every env's block valid (draws the next block where exhausted), or of the distinct

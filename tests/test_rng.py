@@ -63,3 +63,22 @@ def test_episodes_do_not_depend_on_the_batch_size_that_sets_the_block_size():
         ob, *_ = big.step(np.tile(hover, (48, 1)))
         os_, *_ = small.step(hover)
         np.testing.assert_array_equal(ob[:4], os_)
+
+
+def test_the_episode_draws_are_numpys_pcg64_uniforms_then_normals_bit_for_bit():
+    st = R.RandomStreams(3, 0, 0)
+    st.seed(np.arange(3), [np.random.SeedSequence(s) for s in (4, 5, 6)])
+    refs = [np.random.Generator(np.random.PCG64(np.random.SeedSequence(s).spawn(3)[0])) for s in (4, 5, 6)]
+    for _ in range(2):  # the state carries over to the next reset
+        ids = np.array([2, 0])
+        u, z = np.empty((2, 5, 38)), np.empty((2, 5, 8))
+        st.episode_draws(ids, u, z)
+        for k, e in enumerate(ids):
+            np.testing.assert_array_equal(u[k], refs[e].random((5, 38)))
+            np.testing.assert_array_equal(z[k], refs[e].standard_normal((5, 8)))
+    u = np.empty((1, 2000, 1000))
+    st.episode_draws(np.array([1]), u, None)  # 2 M uniforms, no normals
+    np.testing.assert_array_equal(u[0], refs[1].random((2000, 1000)))
+    z = np.empty((1, 2000, 1000))
+    st.episode_draws(np.array([1]), np.empty((1, 0, 0)), z)  # 2 M normals: tails and wedges
+    np.testing.assert_array_equal(z[0], refs[1].standard_normal((2000, 1000)))
