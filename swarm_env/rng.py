@@ -80,6 +80,14 @@ def _pcg64(sh, sl, ih, il):
 
 
 @nb.njit(inline="always")
+def _next_double(nxt, a, b, c, d):
+    """A double in [0, 1) from the bit generator step ``nxt``, as numpy's ``next_double``: ``(x >> 11) 2**-53``.
+    Returns ``(u, a', b', c', d')``."""
+    r, a, b, c, d = nxt(a, b, c, d)
+    return np.float64(r >> np.uint64(11)) * _TO_DOUBLE, a, b, c, d
+
+
+@nb.njit(inline="always")
 def _standard_normal(nxt, a, b, c, d):
     """numpy's ziggurat (``random_standard_normal``) on the bit generator step ``nxt`` (:func:`_sfc64` or
     :func:`_pcg64`) and its state ``(a, b, c, d)``: ``(x, a', b', c', d')``."""
@@ -95,47 +103,46 @@ def _standard_normal(nxt, a, b, c, d):
             return x, a, b, c, d  # 99.3 % of draws
         if idx == 0:  # the tail beyond r
             while True:
-                u, a, b, c, d = nxt(a, b, c, d)
-                xx = -_ZIG_INV_R * np.log1p(-(np.float64(u >> np.uint64(11)) * _TO_DOUBLE))
-                u, a, b, c, d = nxt(a, b, c, d)
-                yy = -np.log1p(-(np.float64(u >> np.uint64(11)) * _TO_DOUBLE))
+                u, a, b, c, d = _next_double(nxt, a, b, c, d)
+                xx = -_ZIG_INV_R * np.log1p(-u)
+                u, a, b, c, d = _next_double(nxt, a, b, c, d)
+                yy = -np.log1p(-u)
                 if yy + yy > xx * xx:
                     if (rabs >> np.uint64(8)) & np.uint64(1):
                         return -(_ZIG_R + xx), a, b, c, d
                     return _ZIG_R + xx, a, b, c, d
         else:  # a wedge
-            u, a, b, c, d = nxt(a, b, c, d)
-            if (_FI[idx - 1] - _FI[idx]) * (np.float64(u >> np.uint64(11)) * _TO_DOUBLE) + _FI[idx] < np.exp(
-                -0.5 * x * x
-            ):
+            u, a, b, c, d = _next_double(nxt, a, b, c, d)
+            if (_FI[idx - 1] - _FI[idx]) * u + _FI[idx] < np.exp(-0.5 * x * x):
                 return x, a, b, c, d
+
+
+@nb.njit(inline="always")
+def _fill_env(draw, nxt, state, e, out):
+    """``out`` (rows, W) <- the next ``draw`` (:func:`_next_double` or :func:`_standard_normal`) of env ``e``'s
+    bit generator ``nxt`` on its state ``state[e]`` (4,) uint64, row-major (the order numpy's
+    ``random(out=out)`` / ``standard_normal(out=out)`` fill); ``state[e]`` is advanced."""
+    a, b, c, d = state[e, 0], state[e, 1], state[e, 2], state[e, 3]
+    for i in range(out.shape[0]):
+        for j in range(out.shape[1]):
+            out[i, j], a, b, c, d = draw(nxt, a, b, c, d)
+    state[e, 0], state[e, 1], state[e, 2], state[e, 3] = a, b, c, d
 
 
 @nb.njit(cache=True, nogil=True)
 def _fill_normals(state, envs, out):
-    """``out[e]`` (block, W) <- the next standard normals of env ``e``'s SFC64 ``state[e]`` (4,) uint64, for each
-    ``e`` in ``envs``, row-major (the order numpy's ``standard_normal(out=out[e])`` fills)."""
+    """``out[e]`` (block, W) <- the next standard normals of each env ``e`` in ``envs`` from its SFC64
+    ``state[e]``."""
     for e in envs:
-        a, b, c, d = state[e, 0], state[e, 1], state[e, 2], state[e, 3]
-        o = out[e]
-        for i in range(o.shape[0]):
-            for j in range(o.shape[1]):
-                o[i, j], a, b, c, d = _standard_normal(_sfc64, a, b, c, d)
-        state[e, 0], state[e, 1], state[e, 2], state[e, 3] = a, b, c, d
+        _fill_env(_standard_normal, _sfc64, state, e, out[e])
 
 
 @nb.njit(cache=True, nogil=True)
 def _fill_uniforms(state, envs, out):
-    """``out[e]`` (block, W) <- the next uniforms in [0, 1) of env ``e``'s SFC64 ``state[e]``, for each ``e`` in
-    ``envs`` (numpy's ``Generator.random``: ``(x >> 11) 2**-53``)."""
+    """``out[e]`` (block, W) <- the next uniforms in [0, 1) of each env ``e`` in ``envs`` from its SFC64
+    ``state[e]``."""
     for e in envs:
-        a, b, c, d = state[e, 0], state[e, 1], state[e, 2], state[e, 3]
-        o = out[e]
-        for i in range(o.shape[0]):
-            for j in range(o.shape[1]):
-                r, a, b, c, d = _sfc64(a, b, c, d)
-                o[i, j] = np.float64(r >> np.uint64(11)) * _TO_DOUBLE
-        state[e, 0], state[e, 1], state[e, 2], state[e, 3] = a, b, c, d
+        _fill_env(_next_double, _sfc64, state, e, out[e])
 
 
 def seed_sequences(seed, count: int) -> list[np.random.SeedSequence]:
@@ -166,22 +173,11 @@ def seed_sequences(seed, count: int) -> list[np.random.SeedSequence]:
 @nb.njit(cache=True)
 def _episode_fill(state, envs, u, z):
     """The reset draws of the k-th env ``envs[k]`` from its PCG64 episode generator ``state[e]`` (hi, lo, inc hi,
-    inc lo): ``u[k]`` uniforms, then ``z[k]`` standard normals (none when ``z`` has no columns), row-major: numpy's
+    inc lo): ``u[k]`` uniforms, then ``z[k]`` standard normals (none when ``z`` is empty), row-major: numpy's
     ``rng.random(out=u[k])`` then ``rng.standard_normal(out=z[k])``, bit for bit. An env listed twice draws twice."""
     for k in range(envs.size):
-        e = envs[k]
-        a, b, c, d = state[e, 0], state[e, 1], state[e, 2], state[e, 3]
-        uk = u[k]
-        for i in range(uk.shape[0]):
-            for j in range(uk.shape[1]):
-                r, a, b, c, d = _pcg64(a, b, c, d)
-                uk[i, j] = np.float64(r >> np.uint64(11)) * _TO_DOUBLE
-        if z.shape[2]:
-            zk = z[k]
-            for i in range(zk.shape[0]):
-                for j in range(zk.shape[1]):
-                    zk[i, j], a, b, c, d = _standard_normal(_pcg64, a, b, c, d)
-        state[e, 0], state[e, 1], state[e, 2], state[e, 3] = a, b, c, d
+        _fill_env(_next_double, _pcg64, state, envs[k], u[k])
+        _fill_env(_standard_normal, _pcg64, state, envs[k], z[k])
 
 
 @nb.njit(cache=True, parallel=True)
