@@ -344,7 +344,7 @@ class TaskLayer:
         self.terminated[ids] = False
         self.truncated[ids] = False
         self.rew[ids] = 0.0
-        self._observe(mask, fault, whole=env_ids is None)  # the auto-reset of a few envs: one serial call
+        self._update(mask, fault, whole=env_ids is None)  # the auto-reset of a few envs: one serial call
 
     def step(self, cmd: np.ndarray, fault: dict | None = None) -> None:
         """Apply thrust commands (E, N, 4) [N] to the simulator, then compute rewards, terminations,
@@ -353,20 +353,15 @@ class TaskLayer:
         self.cmd[:] = cmd
         self.sim.step(self.cmd)
         self.t += 1
-        sim = self.sim
-        if sim.parallel_kernels:
-            self._observe(self._all, fault, with_rewards=True)
-            return
-        _rewards(sim.formation_errors, sim.state, self.cmd, self.prev_cmd, self.hover, self.fmax, self.w,
-                 sim.alive, sim.status, self.t, self.episode_steps, self.live, self.rew, self.terminated,
-                 self.truncated)  # fmt: skip
-        self.observe(self._all, fault)
+        self._update(self._all, fault, with_rewards=True)
 
     def observe(self, mask: np.ndarray, fault: dict | None = None) -> None:
         """Fill :attr:`obs` of the envs in ``mask`` from the simulator's readouts."""
-        self._observe(mask, fault)
+        self._update(mask, fault)
 
-    def _observe(self, mask: np.ndarray, fault: dict | None, with_rewards: bool = False, whole: bool = True) -> None:
+    def _update(self, mask: np.ndarray, fault: dict | None, with_rewards: bool = False, whole: bool = True) -> None:
+        """The rewards, terminations and truncations of every env (``with_rewards``, after a step) and the
+        observations of the envs in ``mask``; ``whole``: a big batch runs both in one parallel launch."""
         sim = self.sim
         if self.oracle:
             if fault is None:
@@ -382,6 +377,10 @@ class TaskLayer:
                              sim.measurements, sim.leader_messages, sim.desired_offsets, self.d, self.oracle, lam,
                              bias, mask, self.obs)  # fmt: skip
             return
+        if with_rewards:
+            _rewards(sim.formation_errors, sim.state, self.cmd, self.prev_cmd, self.hover, self.fmax, self.w,
+                     sim.alive, sim.status, self.t, self.episode_steps, self.live, self.rew, self.terminated,
+                     self.truncated)  # fmt: skip
         _observe(sim.measurements, sim.leader_messages, sim.desired_offsets, self.d, self.cmd, self.fmax,
                  self.oracle, lam, bias, mask, self.obs)  # fmt: skip
 
