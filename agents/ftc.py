@@ -27,8 +27,9 @@ from swarm_env import OBS_LAYOUT
 from .allocation import allocate_one, tilt_thrust_one
 from .base import Policy, applied_thrust, per_slot, split_observation
 from .ismc import IntegralSMC, ISMCGains, ismc_step_one
-from .outer_loop import FormationGains, FormationLoop, formation_step_one
+from .outer_loop import FormationGains, FormationLoop, formation_step_one, slot_tracking
 from .quad_observer import ObserverGains, QuadReducedOrderSMO
+from .relaxed_hover import RelaxedHoverGains, design, relaxed_hover_one
 from .safety import SeparationGains, separation_filter
 
 # observation columns used by the cascade kernel (swarm_env.OBS_LAYOUT), passed as an argument
@@ -104,9 +105,12 @@ def _outer_kernel(idx, obs, cols, d, dt, fg, f_int, f_psi, f_init, acc_out, psi_
 
 
 @nb.njit(cache=True, nogil=True)
-def _inner_kernel(row0, row1, idx, obs, cols, acc, psi_refs, vw, lam, bias, active, dt, fg, ig, iunc, ilim, i_int,
-                  i_started, saturated, m, g, J, kw, Minv, fmax, cmd_out, S_out, Fdes_out, yref_out):  # fmt: skip
-    """Tilt references from the accelerations, inner loop (Eq. 26-31), allocation and compensation (Eq. 55-56)."""
+def _inner_kernel(row0, row1, idx, obs, cols, acc, psi_refs, vw, lam, bias, active, pinned, dt, fg, ig, iunc, ilim,
+                  i_int, i_started, saturated, tau_hat, spins, K, lag, m, g, J, kw, L, Minv, fmax, cmd_out, S_out,
+                  Fdes_out, yref_out):  # fmt: skip
+    """Tilt references from the accelerations, inner loop (Eq. 26-31), allocation and compensation (Eq. 55-56);
+    rows with a pinned motor (``pinned >= 0``) fly the thrust direction in relaxed hover (``agents.relaxed_hover``),
+    the height loop's thrust with it."""
     p0, v0, a0, r0, e0, lp0, lh0, ls0, lw0, s0 = cols
     y_ref = np.empty(4)
     dy_ref = np.zeros(4)
@@ -123,11 +127,25 @@ def _inner_kernel(row0, row1, idx, obs, cols, acc, psi_refs, vw, lam, bias, acti
         y_ref[2] = theta_ref
         y_ref[3] = psi_refs[j]
         dy_ref[3] = vw[j, 1]
+        s = pinned[j]
+        if s >= 0:  # relaxed hover: the attitude channels are not flown by the ISMC (no reference, no windup)
+            for c in range(1, 4):
+                y_ref[c] = o[a0 + c - 1]
+            dy_ref[3] = 0.0
         ismc_step_one(k, o[p0 + 2], o[v0 + 2], o[a0 : a0 + 3], o[r0 : r0 + 3], y_ref, dy_ref, i_int, i_started,
                       saturated[k], ig, iunc, ilim, dt, m, g, J, kw, S_out[j], layer, wrench)  # fmt: skip
         # saturation-aware allocation in produced thrust, within the limits the estimated faults leave
         fault_limits_one(lam[j], bias[j], active[j], fmax, lo, hi)
-        saturated[k] = allocate_one(wrench[0], wrench[1], wrench[2], wrench[3], Minv, lo, hi, Fdes_out[j])
+        if s >= 0:
+            relaxed_hover_one(s, o[a0 : a0 + 3], o[r0 : r0 + 3], acc[j, 0], acc[j, 1], wrench[0], tau_hat[k], spins, K,
+                              fg[9], m, L, lag, lo, hi, lo[s], Fdes_out[j])  # fmt: skip
+            saturated[k] = 1  # yaw free (SAT_YAW): its integrator holds
+        else:
+            saturated[k] = allocate_one(wrench[0], wrench[1], wrench[2], wrench[3], Minv, lo, hi, Fdes_out[j])
+            # the tilt torques the thrusts asked produce, through the rotors' lag (relaxed hover starts from them)
+            F = Fdes_out[j]
+            tau_hat[k, 0] = lag * tau_hat[k, 0] + (1.0 - lag) * L * (F[2] - F[3])
+            tau_hat[k, 1] = lag * tau_hat[k, 1] + (1.0 - lag) * L * (F[1] - F[0])
         compensate_one(Fdes_out[j], lam[j], bias[j], active[j], fmax, 0.25 * m * g, cmd_out[j])
         for c in range(4):
             yref_out[j, c] = y_ref[c]
@@ -136,29 +154,33 @@ def _inner_kernel(row0, row1, idx, obs, cols, acc, psi_refs, vw, lam, bias, acti
 _P, _V = OBS_LAYOUT["position"].start, OBS_LAYOUT["velocity"].start
 _LP, _LV = OBS_LAYOUT["leader_position"].start, OBS_LAYOUT["leader_velocity"].start
 _LH, _LS, _LW = (OBS_LAYOUT[k].start for k in ("leader_heading", "leader_speed", "leader_turn_rate"))
+_SL = OBS_LAYOUT["slot"].start
 
 
 class FTCCascade(Policy):
-    """``agents.make("nominal", env, formation_gains=..., ismc_gains=..., separation=SeparationGains(...))``: the
-    paper's cascade without fault compensation, with the inter-vehicle separation filter (``agents.safety``)
+    """``agents.make("nominal", env, formation_gains=..., ismc_gains=..., separation=SeparationGains(...),
+    relaxed_hover=RelaxedHoverGains(...))``: the paper's cascade without fault compensation, with the inter-vehicle separation filter (``agents.safety``)
     between its outer and inner loops (``SeparationGains(enabled=False)``: the cascade as published).
     Subclasses add an observer (``smo_ftc``) or the true fault (``oracle_ftc``)."""
 
     name = "nominal"
     observer_cls = None
     slot_state = ("saturated", "lam_hat", "bias_hat", "detected", "acc_prev", "vel_prev", "dist_hat", "dist_started",
-                  "fdes_prev")
+                  "fdes_prev", "tau_hat", "pinned")
 
     def __init__(self, env, formation_gains: FormationGains | None = None, ismc_gains: ISMCGains | None = None,
                  observer_gains: ObserverGains | None = None, separation: SeparationGains | None = None,
-                 **params) -> None:  # fmt: skip
+                 relaxed_hover: RelaxedHoverGains | None = None, **params) -> None:  # fmt: skip
         self._fg, self._ig, self._og = formation_gains, ismc_gains, observer_gains
         self.separation = separation or SeparationGains()
         self._sep = self.separation.vector()
+        self.relaxed_hover = relaxed_hover or RelaxedHoverGains()
         super().__init__(env, **params)
         self._followers = int(self.config.num_followers)
         p = self.params
         self._model = (p.mass, p.gravity, p.inertia_matrix(), np.array(p.drag_angular), p.mixer_inverse())
+        self._spins, self._spin_K = design(p, self.dt, self.relaxed_hover)
+        self._lag = float(np.exp(-self.dt * p.motor_bandwidth))
 
     def _reset_state(self) -> None:
         n = self.num_slots
@@ -179,6 +201,8 @@ class FTCCascade(Policy):
         self.dist_hat = np.zeros((n, 2))  # estimated disturbance acceleration: achieved - commanded [m/s^2]
         self.dist_started = np.zeros(n, dtype=bool)
         self.fdes_prev = np.full((n, 4), np.nan)  # the thrusts the allocation asked for at the last step [N]
+        self.tau_hat = np.zeros((n, 2))  # the tilt torques the last commands produce, through the rotors' lag [N m]
+        self.pinned = np.full(n, -1, dtype=np.int64)  # the motor flown around in relaxed hover, -1: none
         self.last = {}
 
     def _components(self):
@@ -193,6 +217,13 @@ class FTCCascade(Policy):
         m, g, J, kw, Minv = self._model
         _outer_kernel(idx, obs, _COLS, self.d, self.dt, self.outer.vector, self.outer.integral, self.outer.psi_ref,
                       self.outer.initialized, acc, psi_refs, vw)  # fmt: skip
+        pinned = self._pinned(lam, bias, active)
+        spin = pinned >= 0
+        if spin.any():  # relaxed hover: the slot is tracked holonomically (the heading spins)
+            o = obs[spin]
+            acc[spin] = slot_tracking(o[:, _P : _P + 2], o[:, _V : _V + 2], o[:, _LP : _LP + 2], o[:, _LV : _LV + 2],
+                                      o[:, _LH], o[:, _LW], o[:, _SL : _SL + 2], self.d, self.outer.gains)  # fmt: skip
+        self.pinned[idx] = pinned
         separating = np.zeros(k, dtype=np.int64)
         vel = np.ascontiguousarray(obs[:, _V : _V + 2])
         if self.separation.enabled:
@@ -215,15 +246,22 @@ class FTCCascade(Policy):
                               separating)  # fmt: skip
         self.acc_prev[idx] = acc
         self.vel_prev[idx] = vel
-        per_slot(_inner_kernel, k, idx, obs, _COLS, acc, psi_refs, vw, lam, bias, active, self.dt, self.outer.vector,
-                 self.ismc.G, self.ismc.unc, self.ismc.gains.integral_limit, self.ismc.integral, self.ismc.started,
-                 self.saturated, m, g, J, kw, Minv, self.fmax, cmd, S, F_des, y_ref,
-                 threaded=self.threaded)  # fmt: skip
+        per_slot(_inner_kernel, k, idx, obs, _COLS, acc, psi_refs, vw, lam, bias, active, pinned, self.dt,
+                 self.outer.vector, self.ismc.G, self.ismc.unc, self.ismc.gains.integral_limit, self.ismc.integral,
+                 self.ismc.started, self.saturated, self.tau_hat, self._spins, self._spin_K, self._lag, m, g, J, kw,
+                 self.params.arm_length, Minv, self.fmax, cmd, S, F_des, y_ref, threaded=self.threaded)  # fmt: skip
         # the last step's internals, rows in the order of the slots acted for (``slots``)
         self.fdes_prev[idx] = F_des
         self.last = {"slots": idx.copy(), "S": S, "F_des": F_des, "v_star": vw[:, 0], "w_star": vw[:, 1],
                      "y_ref": y_ref, "acc_ref": acc, "separating": separating}  # fmt: skip
         return cmd
+
+    def _pinned(self, lam, bias, active):
+        """(k,) the motor each row flies around in relaxed hover (``agents.relaxed_hover``): the one motor that does
+        not respond (``lambda < LAM_DEAD`` where compensated), -1 for none or two."""
+        dead = np.asarray(active, dtype=bool) & (lam < LAM_DEAD)
+        ok = self.relaxed_hover.enabled & (dead.sum(axis=1) == 1)
+        return np.where(ok, np.argmax(dead, axis=1), -1).astype(np.int64)
 
     def _fault_estimate(self, idx, obs, truth):
         """``(lambda, bias, active)`` (k, 4) used for compensation; none for the nominal cascade."""
@@ -238,7 +276,10 @@ class SMOFTC(FTCCascade):
     observation); flagged motors are compensated with the observer's produced-thrust model ``lambda F + b``
     (``QuadReducedOrderSMO.model``): the multiplicative reading of the estimate for a loss or gain, the additive one
     for a bias, a fixed produced thrust for a motor that does not respond (stuck, float, hard-over: allocated
-    around), and an intermittent motor only while its fault shows.
+    around), and an intermittent motor only while its fault shows. A vehicle with one motor that does not respond
+    flies in relaxed hover (``agents.relaxed_hover``; ``relaxed_hover=RelaxedHoverGains(enabled=False)``: the
+    Euler-angle loop with yaw given up): yaw spins free, the thrust direction is flown by a gain-scheduled LQR and
+    the slot is tracked holonomically (``agents.outer_loop.slot_tracking``).
     """
 
     name = "smo_ftc"

@@ -144,3 +144,25 @@ class FormationLoop:
         self.integral = np.zeros((n, 2))
         self.psi_ref = np.zeros(n)
         self.initialized = np.zeros(n, dtype=np.bool_)
+
+
+def slot_tracking(pos, vel, leader_pos, leader_vel, leader_psi, leader_w, slot, d: float, gains: FormationGains):
+    """Holonomic tracking of the formation slot, for a vehicle whose heading means nothing (relaxed hover: it
+    spins in yaw, so the unicycle law's "velocity along the heading" cannot be flown): horizontal accelerations
+    (k, 2) [m/s^2] ``a = k_v (v_slot + k_P (p_slot - p) - v)``, with the outer loop's gains and limits (``k_P`` =
+    ``kp[0]``, ``|k_P (p_slot - p)| <= max_speed``, ``|a| <= max_acc``). The slot's centre is ``p_L + (f* - d) e_L
+    + l* left_L`` (``swarm_env.Formation.slot_positions``) and moves with the leader: ``v_slot = v_L + w_L (f* - d,
+    l*)`` turned by a quarter in the leader's frame. Arrays (k, 2) and (k,)."""
+    c, s = np.cos(leader_psi), np.sin(leader_psi)
+    fwd = np.stack([c, s], axis=-1)
+    left = np.stack([s, -c], axis=-1)
+    f = slot[:, :1] - d
+    lat = slot[:, 1:2]
+    p_slot = leader_pos + f * fwd + lat * left
+    v_slot = leader_vel + leader_w[:, None] * (f * np.stack([-s, c], axis=-1) + lat * fwd)
+    corr = gains.kp[0] * (p_slot - pos)
+    n = np.linalg.norm(corr, axis=1, keepdims=True)
+    corr *= np.minimum(1.0, gains.max_speed / np.maximum(n, 1e-12))
+    a = gains.velocity_gain * (v_slot + corr - vel)
+    n = np.linalg.norm(a, axis=1, keepdims=True)
+    return a * np.minimum(1.0, gains.max_acc / np.maximum(n, 1e-12))

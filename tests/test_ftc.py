@@ -323,7 +323,8 @@ def test_fault_kinds_are_recognised_and_compensated(kind, magnitude, expect):
 def test_hard_over_and_float_motors_are_recognised_as_not_responding(kind, produced):
     """A motor at full thrust (hard-over) or at none (float) whatever it is commanded: latched as such within
     0.5 s of the onset, its produced thrust what the allocation works around (neither vehicle is recoverable
-    with yaw held: its pair's yaw torque cannot be cancelled)."""
+    with yaw held: its pair's yaw torque cannot be cancelled; the hard-over one flies on in relaxed hover,
+    ``tests/test_relaxed_hover.py``)."""
     code = swarm_env.FAULT_KINDS.index(kind)
     for seed in (0, 1):
         r = _kind_run(kind, seed=seed)
