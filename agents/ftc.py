@@ -159,9 +159,10 @@ _SL = OBS_LAYOUT["slot"].start
 
 class FTCCascade(Policy):
     """``agents.make("nominal", env, formation_gains=..., ismc_gains=..., separation=SeparationGains(...),
-    relaxed_hover=RelaxedHoverGains(...))``: the paper's cascade without fault compensation, with the inter-vehicle separation filter (``agents.safety``)
-    between its outer and inner loops (``SeparationGains(enabled=False)``: the cascade as published).
-    Subclasses add an observer (``smo_ftc``) or the true fault (``oracle_ftc``)."""
+    relaxed_hover=RelaxedHoverGains(...))``: the paper's cascade without fault compensation, with the inter-vehicle
+    separation filter (``agents.safety``) between its outer and inner loops (``SeparationGains(enabled=False)``: the
+    cascade as published). Subclasses add an observer (``smo_ftc``) or the true fault (``oracle_ftc``), and with
+    it relaxed hover around a motor that does not respond (the nominal cascade never knows of one)."""
 
     name = "nominal"
     observer_cls = None

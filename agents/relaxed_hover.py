@@ -23,7 +23,7 @@ spin builds up). The thrust lag states are the torques the commands produced, ru
 
 Allocation (the simulator's ``+`` layout: rear, front, left, right): the pinned motor gives ``T_s``, its
 partner the torque about their common axis, the other pair the collective thrust and the torque about theirs;
-each is kept in its motor limits, the tilt torques before the thrust.
+each is kept in its motor limits (:func:`pinned_allocation_one`).
 """
 
 from __future__ import annotations
@@ -64,7 +64,7 @@ class RelaxedHoverGains:
         for name in ("max_tilt_error", "max_rate", "max_torque", "max_spin", "spin_step"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-                raise ConfigError(f"RelaxedHoverGains.{name} must be a positive number, got {v!r}")
+                raise ConfigError(f"RelaxedHoverGains.{name} must be a positive finite number, got {v!r}")
 
 
 def linear_model(params: QuadParams, spin: float) -> tuple[np.ndarray, np.ndarray]:
