@@ -218,7 +218,7 @@ class FTCCascade(Policy):
         m, g, J, kw, Minv = self._model
         _outer_kernel(idx, obs, _COLS, self.d, self.dt, self.outer.vector, self.outer.integral, self.outer.psi_ref,
                       self.outer.initialized, acc, psi_refs, vw)  # fmt: skip
-        pinned = self._pinned(lam, bias, active)
+        pinned = self._pinned(lam, active)
         spin = pinned >= 0
         if spin.any():  # relaxed hover: the slot is tracked holonomically (the heading spins)
             o = obs[spin]
@@ -257,7 +257,7 @@ class FTCCascade(Policy):
                      "y_ref": y_ref, "acc_ref": acc, "separating": separating}  # fmt: skip
         return cmd
 
-    def _pinned(self, lam, bias, active):
+    def _pinned(self, lam, active):
         """(k,) the motor each row flies around in relaxed hover (``agents.relaxed_hover``): the one motor that does
         not respond (``lambda < LAM_DEAD`` where compensated), -1 for none or two."""
         dead = np.asarray(active, dtype=bool) & (lam < LAM_DEAD)
@@ -307,6 +307,7 @@ class SMOFTC(FTCCascade):
                 "fault_kind": self.observer.kind[i].copy(),
                 "thrust_hat": self.observer.F[i].copy(),
                 "disturbance_hat": self.observer.phi_hat[i].copy(),
+                "relaxed_hover_motor": int(self.pinned[i]),
             }
             for a, i in self.index.items()
         }
@@ -336,6 +337,6 @@ class OracleFTC(FTCCascade):
     def diagnostics(self) -> dict[str, dict[str, np.ndarray]]:
         return {
             a: {"effectiveness_hat": self.lam_hat[i].copy(), "bias_hat": self.bias_hat[i].copy(),
-                "fault_detected": self.detected[i].copy()}
+                "fault_detected": self.detected[i].copy(), "relaxed_hover_motor": int(self.pinned[i])}
             for a, i in self.index.items()
         }  # fmt: skip

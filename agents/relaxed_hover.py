@@ -28,6 +28,7 @@ each is kept in its motor limits (:func:`pinned_allocation_one`).
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -101,8 +102,14 @@ def design(params: QuadParams, dt: float, gains: RelaxedHoverGains | None = None
     """Discrete LQR gains on the spin grid: ``(spins (G,), K (G, 2, 6))`` with ``tau_cmd = -K x``.
 
     Weights by Bryson's rule: ``Q = diag(1/max_rate^2 (p, q), 1/max_tilt_error^2 (n_x, n_y), 0, 0)``, ``R =
-    I / max_torque^2``. Each gain is checked to stabilise its model (spectral radius below 1)."""
-    g = gains or RelaxedHoverGains()
+    I / max_torque^2``. Each gain is checked to stabilise its model (spectral radius below 1). The design (0.2 s)
+    is kept per ``(params, dt, gains)``; each call returns its own copies."""
+    spins, K = _design(params, float(dt), gains or RelaxedHoverGains())
+    return spins.copy(), K.copy()
+
+
+@functools.lru_cache(maxsize=32)
+def _design(params: QuadParams, dt: float, g: RelaxedHoverGains):
     spins = np.arange(-g.max_spin, g.max_spin + 0.5 * g.spin_step, g.spin_step)
     Q = np.diag([g.max_rate**-2] * 2 + [g.max_tilt_error**-2] * 2 + [0.0, 0.0])
     R = np.eye(2) * g.max_torque**-2

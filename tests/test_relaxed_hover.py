@@ -152,7 +152,7 @@ def _hard_over_run(enabled: bool, seed: int):
             break
         info = infos["uav_0"]
         rows.append((info["time_s"], info["status"], info["formation_error"][2], obs["uav_0"][11],
-                     pol.pinned[pol.index["uav_0"]]))  # fmt: skip
+                     pol.diagnostics()["uav_0"]["relaxed_hover_motor"]))  # fmt: skip
     return np.array(rows)
 
 
