@@ -167,7 +167,7 @@ class FTCCascade(Policy):
     name = "nominal"
     observer_cls = None
     slot_state = ("saturated", "lam_hat", "bias_hat", "detected", "acc_prev", "vel_prev", "dist_hat", "dist_started",
-                  "fdes_prev", "tau_hat", "pinned")
+                  "fdes_prev", "tau_hat", "pinned", "acc_meas")
 
     def __init__(self, env, formation_gains: FormationGains | None = None, ismc_gains: ISMCGains | None = None,
                  observer_gains: ObserverGains | None = None, separation: SeparationGains | None = None,
@@ -201,6 +201,7 @@ class FTCCascade(Policy):
         self.vel_prev = np.zeros((n, 2))  # the horizontal velocity measured with it [m/s]
         self.dist_hat = np.zeros((n, 2))  # estimated disturbance acceleration: achieved - commanded [m/s^2]
         self.dist_started = np.zeros(n, dtype=bool)
+        self.acc_meas = np.zeros((n, 2))  # measured horizontal acceleration, filtered with impaired_tau [m/s^2]
         self.fdes_prev = np.full((n, 4), np.nan)  # the thrusts the allocation asked for at the last step [N]
         self.tau_hat = np.zeros((n, 2))  # the tilt torques the last commands produce, through the rotors' lag [N m]
         self.pinned = np.full(n, -1, dtype=np.int64)  # the motor flown around in relaxed hover, -1: none
@@ -236,9 +237,15 @@ class FTCCascade(Policy):
             amax = self.separation.max_acc
             achieved = self.acc_prev[idx] + self.dist_hat[idx]
             self.dist_hat[idx] = d = np.clip(d, -amax, amax)
+            # the measured acceleration, filtered fast: what a follower that does not follow its commands does
+            a_new = d_new + self.acc_prev[idx]
+            beta_f = self.dt / (self.separation.impaired_tau + self.dt)
+            self.acc_meas[idx] = a_meas = np.where(started[:, None], self.acc_meas[idx] + beta_f * (a_new -
+                                                   self.acc_meas[idx]), 0.0)  # fmt: skip
             self.dist_started[idx] = True
             # followers that cannot follow their commands: a motor that does not respond, allocated around
             impaired = (active & (lam < LAM_DEAD)).any(axis=1)
+            achieved = np.where(impaired[:, None], np.clip(a_meas, -amax, amax), achieved)
             speed, turn, heading = obs[:, _LS], obs[:, _LW], obs[:, _LH]
             leader_acc = np.stack([-speed * turn * np.sin(heading), speed * turn * np.cos(heading)], axis=1)
             leader = np.concatenate([obs[:, _LP : _LP + 2], obs[:, _LV : _LV + 2]], axis=1)

@@ -52,6 +52,9 @@ class SeparationGains:
         horizon: pairs farther apart than ``distance + horizon`` are not constrained [m].
         sweeps: cyclic-projection sweeps of Dykstra's method.
         disturbance_tau: time constant [s] of the low-pass filter of each follower's disturbance acceleration.
+        impaired_tau: time constant [s] of the low-pass filter of an impaired follower's measured acceleration,
+            which its neighbours plan against (it does not follow its commands, so the slow disturbance estimate
+            of a follower that does would lag what it does).
         enabled: False turns the layer off (the paper's cascade as published).
     """
 
@@ -61,6 +64,7 @@ class SeparationGains:
     horizon: float = 1.5
     sweeps: int = 8
     disturbance_tau: float = 0.5
+    impaired_tau: float = 0.1
     enabled: bool = True
 
     def vector(self) -> np.ndarray:

@@ -11,6 +11,7 @@ from baselines.batched_eval import run_batch
 from swarm_env.dynamics import STATUS_NAMES
 
 G = SeparationGains()
+P_MAX = 6.0
 
 
 def _filter(pos, vel, acc, leader=None, leader_acc=None, idx=None, N=None, gains=G, dist=None, impaired=None,
@@ -64,6 +65,42 @@ def test_an_impaired_follower_is_given_room():
     recip, _ = _filter(pos, vel, [[0.0, 0.0], [0.0, 0.0]])
     assert acc[0, 0] < recip[0, 0] < 0  # brakes harder than with a cooperative neighbour
     np.testing.assert_allclose(acc[1], recip[1])  # the impaired one still does what it can of its half
+
+
+def test_neighbours_plan_against_an_impaired_followers_measured_acceleration(monkeypatch):
+    """In the cascade, a follower with a motor that does not respond enters its neighbours' constraints with the
+    acceleration it measurably has (low-passed over ``impaired_tau``), not its command plus the slow disturbance
+    estimate of a follower that follows its commands."""
+    import agents.ftc as ftc
+    import swarm_env
+
+    seen = []
+    real = ftc.separation_filter
+
+    def spy(*args):
+        seen.append((np.array(args[7]), np.array(args[8])))  # impaired, achieved
+        return real(*args)
+
+    monkeypatch.setattr(ftc, "separation_filter", spy)
+    env = swarm_env.parallel_env("random_faults")
+    pol = agents.make("oracle_ftc", env)
+    obs, _ = env.reset(seed=0)
+    pol.reset(seed=0)
+    o = np.stack([obs[a] for a in env.possible_agents]).astype(np.float64)
+    lam, bias = np.ones((2, 4)), np.zeros((2, 4))
+    lam[1, 0], bias[1, 0] = 0.0, P_MAX  # uav_1's rear motor hard-over
+    truth = {"effectiveness": lam, "bias": bias}
+    pol.act_array(o, truth=truth)
+    cmd = pol.acc_prev.copy()
+    o2 = o.copy()
+    o2[:, 3] += 0.02  # both 0.02 m/s faster in x within one step: 1 m/s^2 measured
+    pol.act_array(o2, truth=truth)
+    impaired, achieved = seen[-1]
+    assert impaired.tolist() == [False, True]
+    beta = pol.dt / (G.impaired_tau + pol.dt)
+    np.testing.assert_allclose(achieved[1], [beta * 1.0, 0.0], atol=1e-12)  # measured, low-passed
+    # the follower that follows its commands: its last command plus its disturbance estimate (none yet)
+    np.testing.assert_allclose(achieved[0], cmd[0], atol=1e-12)
 
 
 def test_head_on_pair_is_the_least_change_projection_onto_the_half_space():
