@@ -36,6 +36,7 @@ import numba as nb
 import numpy as np
 import scipy.linalg
 
+from swarm_env._validate import check_real
 from swarm_env.errors import ConfigError
 from swarm_env.params import QuadParams
 
@@ -62,10 +63,13 @@ class RelaxedHoverGains:
     spin_step: float = 0.5
 
     def __post_init__(self) -> None:
-        for name in ("max_tilt_error", "max_rate", "max_torque", "max_spin", "spin_step"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-                raise ConfigError(f"RelaxedHoverGains.{name} must be a positive finite number, got {v!r}")
+        for name, unit in (("max_tilt_error", "rad"), ("max_rate", "rad/s"), ("max_torque", "N m"),
+                           ("max_spin", "rad/s"), ("spin_step", "rad/s")):  # fmt: skip
+            v = check_real("RelaxedHoverGains", name, getattr(self, name), 0.0, 1e3, lo_open=True, unit=unit)
+            object.__setattr__(self, name, v)
+        if self.spin_step > self.max_spin:
+            raise ConfigError(f"RelaxedHoverGains.spin_step = {self.spin_step} rad/s is wider than the grid's "
+                              f"max_spin = {self.max_spin} rad/s; use a smaller step")  # fmt: skip
 
 
 def linear_model(params: QuadParams, spin: float) -> tuple[np.ndarray, np.ndarray]:

@@ -88,8 +88,12 @@ def test_lqr_gains_stabilise_every_spin_and_are_the_riccati_solution():
 
 
 def test_design_rejects_bad_bounds():
-    with pytest.raises(ConfigError, match="max_torque"):
+    with pytest.raises(ConfigError, match="RelaxedHoverGains.max_torque"):
         RelaxedHoverGains(max_torque=0.0)
+    with pytest.raises(ConfigError, match="RelaxedHoverGains.max_rate"):
+        RelaxedHoverGains(max_rate=float("nan"))
+    with pytest.raises(ConfigError, match="spin_step"):
+        RelaxedHoverGains(spin_step=50.0)
 
 
 def test_desired_axis_is_the_thrust_direction_in_body_coordinates():
