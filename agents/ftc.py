@@ -29,7 +29,7 @@ from .base import Policy, applied_thrust, per_slot, split_observation
 from .ismc import IntegralSMC, ISMCGains, ismc_step_one
 from .outer_loop import FormationGains, FormationLoop, formation_step_one, slot_tracking
 from .quad_observer import ObserverGains, QuadReducedOrderSMO
-from .relaxed_hover import RelaxedHoverGains, design, relaxed_hover_one
+from .relaxed_hover import RelaxedHoverGains, design, lag_tilt_torques, relaxed_hover_one
 from .safety import SeparationGains, separation_filter
 
 # observation columns used by the cascade kernel (swarm_env.OBS_LAYOUT), passed as an argument
@@ -143,9 +143,7 @@ def _inner_kernel(row0, row1, idx, obs, cols, acc, psi_refs, vw, lam, bias, acti
         else:
             saturated[k] = allocate_one(wrench[0], wrench[1], wrench[2], wrench[3], Minv, lo, hi, Fdes_out[j])
             # the tilt torques the thrusts asked produce, through the rotors' lag (relaxed hover starts from them)
-            F = Fdes_out[j]
-            tau_hat[k, 0] = lag * tau_hat[k, 0] + (1.0 - lag) * L * (F[2] - F[3])
-            tau_hat[k, 1] = lag * tau_hat[k, 1] + (1.0 - lag) * L * (F[1] - F[0])
+            lag_tilt_torques(tau_hat[k], Fdes_out[j], L, lag)
         compensate_one(Fdes_out[j], lam[j], bias[j], active[j], fmax, 0.25 * m * g, cmd_out[j])
         for c in range(4):
             yref_out[j, c] = y_ref[c]
@@ -219,7 +217,8 @@ class FTCCascade(Policy):
         m, g, J, kw, Minv = self._model
         _outer_kernel(idx, obs, _COLS, self.d, self.dt, self.outer.vector, self.outer.integral, self.outer.psi_ref,
                       self.outer.initialized, acc, psi_refs, vw)  # fmt: skip
-        pinned = self._pinned(lam, active)
+        dead = np.asarray(active, dtype=bool) & (lam < LAM_DEAD)  # motors that do not respond, allocated around
+        pinned = self._pinned(dead)
         spin = pinned >= 0
         if spin.any():  # relaxed hover: the slot is tracked holonomically (the heading spins)
             o = obs[spin]
@@ -244,7 +243,7 @@ class FTCCascade(Policy):
                                                    self.acc_meas[idx]), 0.0)  # fmt: skip
             self.dist_started[idx] = True
             # followers that cannot follow their commands: a motor that does not respond, allocated around
-            impaired = (active & (lam < LAM_DEAD)).any(axis=1)
+            impaired = dead.any(axis=1)
             achieved = np.where(impaired[:, None], np.clip(a_meas, -amax, amax), achieved)
             speed, turn, heading = obs[:, _LS], obs[:, _LW], obs[:, _LH]
             leader_acc = np.stack([-speed * turn * np.sin(heading), speed * turn * np.cos(heading)], axis=1)
@@ -264,10 +263,9 @@ class FTCCascade(Policy):
                      "y_ref": y_ref, "acc_ref": acc, "separating": separating}  # fmt: skip
         return cmd
 
-    def _pinned(self, lam, active):
+    def _pinned(self, dead):
         """(k,) the motor each row flies around in relaxed hover (``agents.relaxed_hover``): the one motor that does
-        not respond (``lambda < LAM_DEAD`` where compensated), -1 for none or two."""
-        dead = np.asarray(active, dtype=bool) & (lam < LAM_DEAD)
+        not respond (``dead``: ``lambda < LAM_DEAD`` where compensated), -1 for none or two."""
         ok = self.relaxed_hover.enabled & (dead.sum(axis=1) == 1)
         return np.where(ok, np.argmax(dead, axis=1), -1).astype(np.int64)
 

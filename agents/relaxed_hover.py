@@ -208,7 +208,13 @@ def relaxed_hover_one(s, att, w, ax, ay, thrust, tau_hat, spins, K, max_tilt, m,
         for b in range(6):
             u[a] -= Kr[a, b] * x[b]
     pinned_allocation_one(s, f * max(nz, 0.0), u[0], u[1], L, lo, hi, pinned, out)
-    # the torques these thrusts produce, into the lag model
-    tau_hat[0] = lag * tau_hat[0] + (1.0 - lag) * L * (out[2] - out[3])
-    tau_hat[1] = lag * tau_hat[1] + (1.0 - lag) * L * (out[1] - out[0])
+    lag_tilt_torques(tau_hat, out, L, lag)
     return math.sqrt(nx * nx + ny * ny)
+
+
+@nb.njit(cache=True, nogil=True)
+def lag_tilt_torques(tau_hat, F, L, lag):
+    """The tilt torques ``tau_hat`` (2,) the motor thrusts ``F`` (4,) [N] produce, one step through the rotors' lag
+    (``lag = exp(-dt / tau_m)``, zero-order hold): ``Mx = L (F_left - F_right)``, ``My = L (F_front - F_rear)``."""
+    tau_hat[0] = lag * tau_hat[0] + (1.0 - lag) * L * (F[2] - F[3])
+    tau_hat[1] = lag * tau_hat[1] + (1.0 - lag) * L * (F[1] - F[0])
