@@ -24,7 +24,7 @@ import numpy as np
 
 from swarm_env import OBS_LAYOUT
 
-from .allocation import allocate_one, tilt_thrust_one
+from .allocation import SAT_NONE, SAT_YAW, allocate_one, tilt_thrust_one
 from .base import Policy, applied_thrust, per_slot, split_observation
 from .ismc import IntegralSMC, ISMCGains, ismc_step_one
 from .outer_loop import FormationGains, FormationLoop, formation_step_one, slot_tracking
@@ -106,8 +106,8 @@ def _outer_kernel(idx, obs, cols, d, dt, fg, f_int, f_psi, f_init, acc_out, psi_
 
 @nb.njit(cache=True, nogil=True)
 def _inner_kernel(row0, row1, idx, obs, cols, acc, psi_refs, vw, lam, bias, active, pinned, dt, fg, ig, iunc, ilim,
-                  i_int, i_started, saturated, tau_hat, spins, K, lag, m, g, J, kw, L, Minv, fmax, cmd_out, S_out,
-                  Fdes_out, yref_out):  # fmt: skip
+                  i_int, i_started, saturated, tau_hat, spins, K, lag, m, g, J, kw, L, Minv, fmax, yaw_max, cmd_out,
+                  S_out, Fdes_out, yref_out):  # fmt: skip
     """Tilt references from the accelerations, inner loop (Eq. 26-31), allocation and compensation (Eq. 55-56);
     rows with a pinned motor (``pinned >= 0``) fly the thrust direction in relaxed hover (``agents.relaxed_hover``),
     the height loop's thrust with it."""
@@ -141,7 +141,10 @@ def _inner_kernel(row0, row1, idx, obs, cols, acc, psi_refs, vw, lam, bias, acti
                               fg[9], m, L, lag, lo, hi, lo[s], Fdes_out[j])  # fmt: skip
             saturated[k] = 1  # yaw free (SAT_YAW): its integrator holds
         else:
-            saturated[k] = allocate_one(wrench[0], wrench[1], wrench[2], wrench[3], Minv, lo, hi, Fdes_out[j])
+            mz = min(max(wrench[3], -yaw_max), yaw_max)  # the yaw headroom (ISMCGains.yaw_headroom)
+            saturated[k] = allocate_one(wrench[0], wrench[1], wrench[2], mz, Minv, lo, hi, Fdes_out[j])
+            if mz != wrench[3] and saturated[k] == SAT_NONE:
+                saturated[k] = SAT_YAW  # its integrator holds
             # the tilt torques the thrusts asked produce, through the rotors' lag (relaxed hover starts from them)
             lag_tilt_torques(tau_hat[k], Fdes_out[j], L, lag)
         compensate_one(Fdes_out[j], lam[j], bias[j], active[j], fmax, 0.25 * m * g, cmd_out[j])
@@ -180,6 +183,7 @@ class FTCCascade(Policy):
         self._model = (p.mass, p.gravity, p.inertia_matrix(), np.array(p.drag_angular), p.mixer_inverse())
         self._spins, self._spin_K = design(p, self.dt, self.relaxed_hover)
         self._lag = float(np.exp(-self.dt * p.motor_bandwidth))
+        self._yaw_max = (ismc_gains or ISMCGains()).yaw_torque_limit(p)
 
     def _reset_state(self) -> None:
         n = self.num_slots
@@ -256,7 +260,8 @@ class FTCCascade(Policy):
         per_slot(_inner_kernel, k, idx, obs, _COLS, acc, psi_refs, vw, lam, bias, active, pinned, self.dt,
                  self.outer.vector, self.ismc.G, self.ismc.unc, self.ismc.gains.integral_limit, self.ismc.integral,
                  self.ismc.started, self.saturated, self.tau_hat, self._spins, self._spin_K, self._lag, m, g, J, kw,
-                 self.params.arm_length, Minv, self.fmax, cmd, S, F_des, y_ref, threaded=self.threaded)  # fmt: skip
+                 self.params.arm_length, Minv, self.fmax, self._yaw_max, cmd, S, F_des, y_ref,
+                 threaded=self.threaded)  # fmt: skip
         # the last step's internals, rows in the order of the slots acted for (``slots``)
         self.fdes_prev[idx] = F_des
         self.last = {"slots": idx.copy(), "S": S, "F_des": F_des, "v_star": vw[:, 0], "w_star": vw[:, 1],

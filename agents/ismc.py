@@ -33,6 +33,7 @@ from dataclasses import dataclass
 import numba as nb
 import numpy as np
 
+from swarm_env._validate import check_real
 from swarm_env.params import QuadParams
 
 CHANNELS = ("height", "roll", "pitch", "yaw")
@@ -57,6 +58,13 @@ class ISMCGains:
             (``g + d2h`` for height, ``d2eta`` for the attitude channels).
         margin: ``W`` per channel [m/s^2 or rad/s^2].
         integral_limit: bound of each ``int(e_y)`` state.
+        yaw_headroom: the largest yaw differential per motor [N] (None: unlimited). The yaw torque asked is
+            limited to the ``4 k_q yaw_headroom`` it gives, with the yaw integrator held while that binds, so yaw
+            manoeuvres keep each motor within about ``yaw_headroom`` of hover. A motor can stick at any moment, and
+            its partner must then match it with room for relaxed hover's tilt torques (``RelaxedHoverGains.
+            max_torque`` / arm = 1.5 N): ``hover + yaw_headroom + 1.5 N <= F_max`` gives the 1.0 N default
+            (3.43 + 1.0 + 1.5 = 5.93 N). Unlimited, the leader's turns run motors to ``F_max``, and a motor stuck
+            there flings its vehicle into its neighbours (``docs/observer.md``, "Yaw headroom").
     """
 
     lam: tuple[float, float, float, float] = (2.0, 6.0, 6.0, 2.0)
@@ -68,6 +76,16 @@ class ISMCGains:
     inertia_uncertainty: float = 0.2
     margin: tuple[float, float, float, float] = (0.1, 0.5, 0.5, 0.1)
     integral_limit: float = 3.0
+    yaw_headroom: float | None = 1.0
+
+    def __post_init__(self) -> None:
+        v = check_real("ISMCGains", "yaw_headroom", self.yaw_headroom, 0.0, None, lo_open=True, unit="N",
+                       allow_none=True, hint="None leaves the yaw torque unlimited")  # fmt: skip
+        object.__setattr__(self, "yaw_headroom", v)
+
+    def yaw_torque_limit(self, params: QuadParams) -> float:
+        """The largest yaw torque asked [N m]: ``4 k_q yaw_headroom`` (inf without a headroom)."""
+        return math.inf if self.yaw_headroom is None else 4.0 * params.yaw_coefficient * self.yaw_headroom
 
     def fault_gains(self, params: QuadParams) -> np.ndarray:
         """``rho_f + W`` per channel: ``fault_bound`` of the hover thrust of one motor, through the channel's

@@ -551,3 +551,47 @@ def test_detector_tells_a_10_percent_loss_from_20_percent_model_mismatch():
     within = np.mean([o["detected"] and o["detection_delay_s"] <= 1.0 for o in onsets])
     isolated = np.mean([bool(o["isolated"]) for o in onsets])
     assert within >= 0.85 and isolated >= 0.85, (within, isolated)
+
+
+def _yaw_torques_asked(headroom):
+    """The yaw torque [N m] of the thrusts the cascade's allocation asks of uav_0 at every step of 15 s of the
+    ``nominal`` loops (the leader turns in place at its first waypoints), and whether its yaw integrator was held."""
+    env = swarm_env.parallel_env("nominal", episode_seconds=15.0)
+    pol = agents.make("smo_ftc", env, ismc_gains=ISMCGains(yaw_headroom=headroom))
+    obs, infos = env.reset(seed=3)
+    pol.reset(seed=3)
+    M = P.mixer()
+    mz, held = [], []
+    while env.agents:
+        act = pol.act(obs, infos)
+        row = list(pol.last["slots"]).index(pol.index["uav_0"])
+        mz.append((M @ pol.last["F_des"][row])[3])
+        held.append(pol.saturated[pol.index["uav_0"]] != SAT_NONE)
+        obs, _, _, _, infos = env.step(act)
+    return np.array(mz), np.array(held)
+
+
+def test_yaw_headroom_leaves_the_partner_of_a_stuck_motor_relaxed_hovers_torque():
+    """The default headroom follows from its stated rule: a motor stuck at hover plus the headroom leaves its
+    partner relaxed hover's torque bound (over the arm) below ``F_max``."""
+    from agents.relaxed_hover import RelaxedHoverGains
+
+    h = ISMCGains().yaw_headroom
+    assert P.hover_thrust + h + RelaxedHoverGains().max_torque / P.arm_length <= P.max_thrust
+    assert P.hover_thrust + (h + 0.1) + RelaxedHoverGains().max_torque / P.arm_length > P.max_thrust
+
+
+def test_yaw_headroom_limits_the_yaw_torque_asked_and_holds_the_yaw_integrator():
+    """``ISMCGains(yaw_headroom=h)``: no step asks a yaw torque above ``4 k_q h``, and the yaw integrator holds
+    whenever the limit binds; unlimited (None), the same episode asks more than that (the leader's turns)."""
+    limit = ISMCGains(yaw_headroom=0.5).yaw_torque_limit(P)
+    assert limit == pytest.approx(4 * P.yaw_coefficient * 0.5)
+    free, _ = _yaw_torques_asked(None)
+    assert np.abs(free).max() > 1.5 * limit
+    mz, held = _yaw_torques_asked(0.5)
+    assert np.abs(mz).max() <= limit * (1 + 1e-9)
+    binding = np.abs(mz) > limit * (1 - 1e-9)
+    assert binding.sum() >= 5 and held[binding].all()
+    assert ISMCGains(yaw_headroom=None).yaw_torque_limit(P) == math.inf
+    with pytest.raises(swarm_env.ConfigError, match="ISMCGains.yaw_headroom"):
+        ISMCGains(yaw_headroom=0.0)
