@@ -183,7 +183,6 @@ class FTCCascade(Policy):
         self._model = (p.mass, p.gravity, p.inertia_matrix(), np.array(p.drag_angular), p.mixer_inverse())
         self._spins, self._spin_K = design(p, self.dt, self.relaxed_hover)
         self._lag = float(np.exp(-self.dt * p.motor_bandwidth))
-        self._yaw_max = (ismc_gains or ISMCGains()).yaw_torque_limit(p)
 
     def _reset_state(self) -> None:
         n = self.num_slots
@@ -260,7 +259,7 @@ class FTCCascade(Policy):
         per_slot(_inner_kernel, k, idx, obs, _COLS, acc, psi_refs, vw, lam, bias, active, pinned, self.dt,
                  self.outer.vector, self.ismc.G, self.ismc.unc, self.ismc.gains.integral_limit, self.ismc.integral,
                  self.ismc.started, self.saturated, self.tau_hat, self._spins, self._spin_K, self._lag, m, g, J, kw,
-                 self.params.arm_length, Minv, self.fmax, self._yaw_max, cmd, S, F_des, y_ref,
+                 self.params.arm_length, Minv, self.fmax, self.ismc.yaw_max, cmd, S, F_des, y_ref,
                  threaded=self.threaded)  # fmt: skip
         # the last step's internals, rows in the order of the slots acted for (``slots``)
         self.fdes_prev[idx] = F_des

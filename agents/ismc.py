@@ -181,6 +181,7 @@ class IntegralSMC:
         self.gains = gains or ISMCGains()
         self.G = self.gains.matrix(params)
         self.unc = self.gains.uncertainty()
+        self.yaw_max = self.gains.yaw_torque_limit(params)  # for the allocation that follows (agents.ftc)
         self.J = params.inertia_matrix()
         self.kw = params.equivalent_angular_drag()  # rotational damping incl. the rotors' aerodynamic damping
 
