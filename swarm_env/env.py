@@ -235,15 +235,15 @@ def _observe(meas, msg, offsets, d, cmd, fmax, oracle, lam, bias, envs, out):
 
 
 @nb.njit(cache=True)
-def _rewards(ferr, state, cmd, prev_cmd, hover, fmax, w, alive, status, t, episode_steps, live, out, term, trunc):
+def _rewards(ferr, state, cmd, prev_cmd, hover, fmax, w, alive, status, t, limit, live, out, term, trunc):
     """One task step over (E, N): per-agent reward (see ``RewardWeights``; ``w`` = [alive, formation, height, tilt,
     effort, effort_rate, crash, collision, shape code (0 linear, 1 exponential, 2 inverse), 1/formation_scale,
     1/height_scale, 1/tilt_scale^2]) into
-    ``out``; ``term`` = crashed this step (``live`` and not ``alive``); ``trunc`` = the episode length
-    ``t[e] >= episode_steps`` reached by a live agent that did not crash; then ``live &= alive``."""
+    ``out``; ``term`` = crashed this step (``live`` and not ``alive``); ``trunc`` = the episode's length
+    ``t[e] >= limit[e]`` reached by a live agent that did not crash; then ``live &= alive``."""
     shape = int(w[8] + 0.5)
     for e in range(ferr.shape[0]):
-        timeout = t[e] >= episode_steps
+        timeout = t[e] >= limit[e]
         for n in range(ferr.shape[1]):
             fe = ferr[e, n]
             eff = 0.0
@@ -270,7 +270,7 @@ def _rewards(ferr, state, cmd, prev_cmd, hover, fmax, w, alive, status, t, episo
 
 
 @nb.njit(cache=True, parallel=True)
-def _task_chunks(k, with_rewards, ferr, state, cmd, prev_cmd, hover, fmax, w, alive, status, t, episode_steps, live,
+def _task_chunks(k, with_rewards, ferr, state, cmd, prev_cmd, hover, fmax, w, alive, status, t, limit, live,
                  rew, term, trunc, meas, msg, offsets, d, oracle, lam, bias, envs, obs):  # fmt: skip
     """:func:`_rewards` (if ``with_rewards``) and :func:`_observe` over ``k`` contiguous chunks of the envs in one
     launch: the envs are independent, so the result is the serial kernels' (``lam``/``bias`` are only read with
@@ -281,7 +281,7 @@ def _task_chunks(k, with_rewards, ferr, state, cmd, prev_cmd, hover, fmax, w, al
         hi = (c + 1) * E // k
         if with_rewards:
             _rewards(ferr[lo:hi], state[lo:hi], cmd[lo:hi], prev_cmd[lo:hi], hover, fmax, w, alive[lo:hi],
-                     status[lo:hi], t[lo:hi], episode_steps, live[lo:hi], rew[lo:hi], term[lo:hi], trunc[lo:hi])
+                     status[lo:hi], t[lo:hi], limit[lo:hi], live[lo:hi], rew[lo:hi], term[lo:hi], trunc[lo:hi])
         _observe(meas[lo:hi], msg[lo:hi], offsets, d, cmd[lo:hi], fmax, oracle, lam[lo:hi], bias[lo:hi], envs[lo:hi],
                  obs[lo:hi])  # fmt: skip
 
@@ -321,6 +321,9 @@ class TaskLayer:
         self.truncated = np.zeros((E, N), dtype=bool)
         self.live = np.zeros((E, N), dtype=bool)
         self.t = np.zeros(E, dtype=np.int64)
+        # each env's episode length in steps: `episode_steps`, but the first episode after a staggered reset
+        # (SwarmVecEnv(stagger_resets=True)) is shorter
+        self.limit = np.full(E, self.episode_steps, dtype=np.int64)
         self.cmd = np.zeros((E, N, 4))
         self.prev_cmd = np.zeros((E, N, 4))
         self._all = np.ones(E, dtype=np.bool_)
@@ -339,6 +342,7 @@ class TaskLayer:
             ids = env_ids
         self.live[ids] = True
         self.t[ids] = 0
+        self.limit[ids] = self.episode_steps
         self.prev_cmd[ids] = self.hover
         self.cmd[ids] = self.hover
         self.terminated[ids] = False
@@ -373,13 +377,13 @@ class TaskLayer:
             with numba_threads(sim.threads):
                 _task_chunks(min(sim.num_envs, 4 * nb.get_num_threads()), with_rewards, sim.formation_errors,
                              sim.state, self.cmd, self.prev_cmd, self.hover, self.fmax, self.w, sim.alive, sim.status,
-                             self.t, self.episode_steps, self.live, self.rew, self.terminated, self.truncated,
+                             self.t, self.limit, self.live, self.rew, self.terminated, self.truncated,
                              sim.measurements, sim.leader_messages, sim.desired_offsets, self.d, self.oracle, lam,
                              bias, mask, self.obs)  # fmt: skip
             return
         if with_rewards:
             _rewards(sim.formation_errors, sim.state, self.cmd, self.prev_cmd, self.hover, self.fmax, self.w,
-                     sim.alive, sim.status, self.t, self.episode_steps, self.live, self.rew, self.terminated,
+                     sim.alive, sim.status, self.t, self.limit, self.live, self.rew, self.terminated,
                      self.truncated)  # fmt: skip
         _observe(sim.measurements, sim.leader_messages, sim.desired_offsets, self.d, self.cmd, self.fmax,
                  self.oracle, lam, bias, mask, self.obs)  # fmt: skip

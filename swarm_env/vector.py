@@ -32,6 +32,7 @@ from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
 from stable_baselines3.common.vec_env import VecEnv
 
+from ._validate import check_bool
 from .core import SwarmSim
 from .env import TaskLayer, check_seed, obs_names
 from .errors import ActionError, ArgumentError, ConfigError, NotResetError
@@ -230,6 +231,9 @@ class _Batched:
         return state
 
 
+_STAGGER_STREAM = 0x57A66E
+"""Second word of the seed of the staggered first-episode lengths (a stream of its own)."""
+
 class SwarmVecEnv(_Batched, VecEnv):
     """Stable-Baselines3 ``VecEnv`` over ``E`` formation envs: ``E x N`` slots, slot ``e * N + n`` is follower
     ``n`` of env ``e`` (parameter sharing). Observation and action spaces per slot are the ParallelEnv's
@@ -247,7 +251,11 @@ class SwarmVecEnv(_Batched, VecEnv):
     env resets: reward 0, actions ignored (the vehicle is down), observation its last observation,
     ``done`` False and ``infos[i]["frozen"] = True``. The env's reset step is still frozen for it (reward 0,
     action ignored) but returns the new episode's first observation; no ``done`` is reported again.
-    ``venv.autoreset = False`` (for evaluation) keeps an ended env ended, every slot frozen, until ``reset()``. Frozen
+    ``venv.autoreset = False`` (for evaluation) keeps an ended env ended, every slot frozen, until ``reset()``.
+    ``stagger_resets=True`` (for training; ``venv.stagger_resets``) cuts each env's first episode after
+    ``reset()`` at a uniform random length in ``[1, episode_steps]`` (a time-out: ``TimeLimit.truncated``), drawn
+    from the reset's seed, so that the envs' later episodes are spread over the route instead of all starting on
+    the same step: without it every rollout of a batched learner holds one moment of the route in all its slots. Frozen
     steps belong to no episode: ``VecMonitor`` counts one episode per ``done`` and its returns are exact
     (frozen rewards are 0), but its lengths ``l`` of a slot's next episode include the frozen steps before
     it; ``infos[i]["episode_steps"]`` is exact.
@@ -261,9 +269,10 @@ class SwarmVecEnv(_Batched, VecEnv):
     """
 
     def __init__(self, config: ScenarioConfig, num_envs: int = 1, render_mode: str | None = None,
-                 threads: int | None = None, base_policy=None) -> None:  # fmt: skip
+                 threads: int | None = None, base_policy=None, stagger_resets: bool = False) -> None:  # fmt: skip
         if render_mode not in (None, "rgb_array"):
             raise ConfigError(f"render_mode {render_mode!r} is not supported by the vec env; use 'rgb_array' or None")
+        self.stagger_resets = check_bool("SwarmVecEnv", "stagger_resets", stagger_resets)
         self.render_mode = render_mode
         self._setup(config, num_envs, "SB3 vec env", threads, base_policy)
         E, N = self.sim.num_envs, self.num_followers
@@ -289,6 +298,10 @@ class SwarmVecEnv(_Batched, VecEnv):
         seed, self._pending_seed = self._pending_seed, None
         self.sim.reset(seed=seed)
         self.task.reset()
+        if self.stagger_resets:
+            T = self.task.episode_steps
+            self.task.limit[:] = np.random.default_rng(None if seed is None else [seed, _STAGGER_STREAM]).integers(
+                1, T + 1, self.sim.num_envs)
         self._active[:] = True
         self._obs_buf[:] = self.task.obs
         self._has_reset = True
@@ -380,7 +393,7 @@ class SwarmVecEnv(_Batched, VecEnv):
 
 def vec_env(scenario: str | ScenarioConfig = "random_faults", num_envs: int = 1, action_mode: str = "motors",
             render_mode: str | None = None, threads: int | None = None, *, base_policy=None,
-            **overrides) -> SwarmVecEnv:  # fmt: skip
+            stagger_resets: bool = False, **overrides) -> SwarmVecEnv:  # fmt: skip
     """The task as a Stable-Baselines3 VecEnv with ``num_envs x num_followers`` slots (see :class:`SwarmVecEnv`).
 
     Args:
@@ -391,10 +404,12 @@ def vec_env(scenario: str | ScenarioConfig = "random_faults", num_envs: int = 1,
         threads: numba threads of the simulator (see :class:`SwarmSim`).
         base_policy: residual mode's base: a batched policy (``act_array``, ``reset(slots=...)``) or a factory
             ``policy(venv)``.
+        stagger_resets: cut each env's first episode at a random length (training; see :class:`SwarmVecEnv`).
         **overrides: fields of :class:`ScenarioConfig`.
     """
     config = make_scenario(scenario, action_mode=action_mode, **overrides)
-    return SwarmVecEnv(config, num_envs=num_envs, render_mode=render_mode, threads=threads, base_policy=base_policy)
+    return SwarmVecEnv(config, num_envs=num_envs, render_mode=render_mode, threads=threads, base_policy=base_policy,
+                       stagger_resets=stagger_resets)  # fmt: skip
 
 
 class SwarmVectorEnv(_Batched, gymnasium.vector.VectorEnv):

@@ -121,6 +121,43 @@ def test_timeouts_autoreset_and_terminal_observation():
     assert not done.any()
 
 
+def _episode_ends(v, steps: int):
+    """(step, slot, episode_steps, truncated) of every done over ``steps`` hover steps of ``v``."""
+    ends = []
+    for k in range(1, steps + 1):
+        _, _, done, infos = v.step(_hover_actions(v.num_envs))
+        ends += [(k, i, infos[i]["episode_steps"], infos[i]["TimeLimit.truncated"]) for i in np.flatnonzero(done)]
+    return ends
+
+
+def test_staggered_resets_spread_the_first_episodes_then_run_full_length():
+    T, E = 20, 16
+    v = swarm_env.vec_env("nominal", num_envs=E, max_cycles=T, stagger_resets=True)
+    v.seed(3)
+    first = v.reset()
+    ends = _episode_ends(v, 2 * T)
+    per_env = {}
+    for k, i, n, trunc in ends:
+        assert trunc is True  # a time-out, not a crash
+        per_env.setdefault(i // 2, []).append((k, n))
+    lengths = np.array([per_env[e][0][0] for e in range(E)])
+    assert lengths.min() >= 1 and lengths.max() <= T and len(set(lengths.tolist())) >= 8  # spread over [1, T]
+    for e in range(E):  # both followers end together; the first episode's length is exact, the next is whole
+        k1 = per_env[e][0][0]
+        assert per_env[e] == [(k1, k1), (k1, k1), (k1 + T, T), (k1 + T, T)]
+    # the same seed draws the same lengths; the staggering changes nothing else of the first step
+    w = swarm_env.vec_env("nominal", num_envs=E, max_cycles=T, stagger_resets=True)
+    w.seed(3)
+    w.reset()
+    assert [x[:3] for x in _episode_ends(w, 2 * T)] == [x[:3] for x in ends]
+    plain = swarm_env.vec_env("nominal", num_envs=E, max_cycles=T)
+    plain.seed(3)
+    np.testing.assert_array_equal(plain.reset(), first)
+    assert {k for k, *_ in _episode_ends(plain, 2 * T)} == {T, 2 * T}  # unstaggered: all envs together
+    with pytest.raises(ConfigError, match="stagger_resets"):
+        swarm_env.vec_env("nominal", stagger_resets="yes")
+
+
 def test_crash_then_frozen_slot_until_env_reset():
     v = swarm_env.vec_env("random_faults", num_envs=2, max_cycles=60)
     v.seed(1)
