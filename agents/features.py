@@ -28,6 +28,20 @@ index  name                                 from the observation
 31-38  oracle entries                       unchanged (``oracle_observations=True`` only)
 ====== ==================================== ===================================================================
 
+Version ``"v2"`` (36 entries, plus the oracle entries) appends what a tracking controller computes first, so that
+a network does not have to learn the frame changes and the rotating slot from samples:
+
+====== ==================================== ===================================================================
+31-32  err_fwd, err_lat                     ``(e_f, e_l)`` turned from the leader's frame into the vehicle's
+                                            yaw frame (the direction the tilt must correct) [m]
+33-34  vrel_fwd, vrel_lat                   velocity relative to the formation frame at the vehicle's position,
+                                            ``v - (v_L + w_L k x (p - p_L))``, in the vehicle's yaw frame [m/s]
+35     yaw_rate_error                       ``r - w_L`` (body yaw rate against the leader's turn rate) [rad/s]
+====== ==================================== ===================================================================
+
+(in ``v2`` the oracle entries follow entry 35). In formation during one of the leader's in-place turns the
+vehicle must move at ``w_L k x (p - p_L)``: entries 33-34 are zero there, while ``v_fwd, v_lat`` are not.
+
 A learned policy records its feature version in its run's ``config.json``; ``agents.load`` applies the same map.
 """
 
@@ -36,29 +50,44 @@ from __future__ import annotations
 import numpy as np
 
 from swarm_env import OBS_DIM, OBS_LAYOUT
+from swarm_env.errors import ConfigError
 
-VERSION = "v1"
-FEATURE_DIM = 31
+VERSION = "v2"
+"""The version new runs use (``baselines/configs/train.toml``)."""
+VERSIONS = {"v1": 31, "v2": 36}
+"""Every version :func:`features` computes, with its length before the oracle entries."""
+FEATURE_DIM = VERSIONS["v1"]
 _P, _V, _A, _W, _E = (OBS_LAYOUT[k].start for k in ("position", "velocity", "attitude", "rates", "formation_error"))
 _LP, _LV, _LH = (OBS_LAYOUT[k].start for k in ("leader_position", "leader_velocity", "leader_heading"))
 _LW, _LS, _AGE = (OBS_LAYOUT[k].start for k in ("leader_turn_rate", "leader_speed", "leader_age"))
 _CMD, _SLOT = OBS_LAYOUT["prev_command"].start, OBS_LAYOUT["slot"].start
 
 
-def feature_dim(obs_dim: int) -> int:
-    """Length of the features of an observation of length ``obs_dim`` (30, or 38 with oracle entries)."""
-    return FEATURE_DIM + (obs_dim - OBS_DIM)
+def _check(version: str) -> int:
+    if version not in VERSIONS:
+        raise ConfigError(f"agents.features: unknown feature version {version!r}; this version of agents has "
+                          f"{sorted(VERSIONS)} (a model trained with another one must be retrained)")  # fmt: skip
+    return VERSIONS[version]
 
 
-def features(obs: np.ndarray) -> np.ndarray:
-    """Features (k, :func:`feature_dim`) float32 of observations ``obs`` (k, D); see the module docstring."""
+def feature_dim(obs_dim: int, version: str = "v1") -> int:
+    """Length of the ``version`` features of an observation of length ``obs_dim`` (30, or 38 with oracle
+    entries). ``version`` defaults to ``"v1"``, the first map (a run records its own; new runs use
+    :data:`VERSION`)."""
+    return _check(version) + (obs_dim - OBS_DIM)
+
+
+def features(obs: np.ndarray, version: str = "v1") -> np.ndarray:
+    """Features (k, :func:`feature_dim`) float32 of observations ``obs`` (k, D) in ``version`` (default ``"v1"``,
+    as for :func:`feature_dim`); see the module docstring. An unknown version raises ConfigError."""
+    base = _check(version)
     o = np.asarray(obs, dtype=np.float64)
     k = o.shape[0]
     psi, psi_l = o[:, _A + 2], o[:, _LH]
     c, s = np.cos(psi), np.sin(psi)
     vx, vy = o[:, _V], o[:, _V + 1]
     lvx, lvy = o[:, _LV], o[:, _LV + 1]
-    out = np.empty((k, feature_dim(o.shape[1])), dtype=np.float32)
+    out = np.empty((k, feature_dim(o.shape[1], version)), dtype=np.float32)
     out[:, 0] = -o[:, _P + 2]
     out[:, 1] = o[:, _V + 2]
     out[:, 2:4] = o[:, _A : _A + 2]
@@ -80,5 +109,19 @@ def features(obs: np.ndarray) -> np.ndarray:
     out[:, 27] = o[:, _P + 1] - o[:, _LP + 1]
     out[:, 28:30] = o[:, _P : _P + 2]
     out[:, 30] = -o[:, _LP + 2]
-    out[:, FEATURE_DIM:] = o[:, OBS_DIM:]
+    if version == "v2":
+        # (e_f, e_l) are along the leader's forward and left axes (n_L = (sin, -cos) in the z-down frame);
+        # the vehicle's yaw frame is (cos psi, sin psi), (-sin psi, cos psi), as for v_fwd, v_lat
+        cl, sl = np.cos(psi_l), np.sin(psi_l)
+        ex = o[:, _E] * cl + o[:, _E + 1] * sl
+        ey = o[:, _E] * sl - o[:, _E + 1] * cl
+        out[:, 31] = c * ex + s * ey
+        out[:, 32] = -s * ex + c * ey
+        w_l = o[:, _LW]
+        rx, ry = o[:, _P] - o[:, _LP], o[:, _P + 1] - o[:, _LP + 1]
+        ux, uy = vx - (lvx - w_l * ry), vy - (lvy + w_l * rx)
+        out[:, 33] = c * ux + s * uy
+        out[:, 34] = -s * ux + c * uy
+        out[:, 35] = o[:, _W + 2] - w_l
+    out[:, base:] = o[:, OBS_DIM:]
     return out

@@ -24,7 +24,7 @@ import numpy as np
 from swarm_env.errors import ConfigError
 
 from .base import Policy
-from .features import VERSION as FEATURES_VERSION
+from .features import VERSIONS as FEATURES_VERSIONS
 from .features import feature_dim, features
 
 MODELS = Path(__file__).parent / "models"
@@ -108,10 +108,10 @@ class LearnedPolicy(Policy):
             raise ConfigError(f"agents.load: cannot load {str(model_path)!r} as PPO, SAC or TD3: {last}")
         space = self.model.observation_space
         self.feature_version = cfg.get("features", {}).get("version", "")
-        if self.feature_version not in ("", FEATURES_VERSION):
+        if self.feature_version not in ("", *FEATURES_VERSIONS):
             raise ConfigError(f"agents.load: the model uses observation features {self.feature_version!r}, this "
-                              f"version of agents has {FEATURES_VERSION!r}; retrain it")  # fmt: skip
-        expected = feature_dim(self.env.obs_dim) if self.feature_version else self.env.obs_dim
+                              f"version of agents has {sorted(FEATURES_VERSIONS)}; retrain it")  # fmt: skip
+        expected = feature_dim(self.env.obs_dim, self.feature_version) if self.feature_version else self.env.obs_dim
         if space.shape != (expected,):
             raise ConfigError(
                 f"agents.load: the model observes {space.shape[0]} entries, the env gives {expected} (oracle "
@@ -139,7 +139,7 @@ class LearnedPolicy(Policy):
         """Observations (n, D) as the model saw them in training: mapped to its features (``agents.features``)
         if it used them, normalised with the run's VecNormalize statistics."""
         if self.feature_version:
-            obs = features(obs)
+            obs = features(obs, self.feature_version)
         if self._mean is None:
             return obs.astype(np.float32)
         z = (obs - self._mean) / np.sqrt(self._var + self._eps)

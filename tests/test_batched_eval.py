@@ -10,8 +10,9 @@ import pytest
 
 import agents
 import swarm_env
-from agents.features import FEATURE_DIM, feature_dim, features
+from agents.features import FEATURE_DIM, VERSIONS, feature_dim, features
 from baselines.batched_eval import mean_ci, paired_difference, run_batch
+from swarm_env.errors import ConfigError
 
 
 def test_mean_ci_and_paired_difference_by_hand():
@@ -95,6 +96,43 @@ def test_features_are_continuous_across_the_heading_wrap_and_frame_aligned():
     oracle = np.zeros((1, 38))
     oracle[0, 30:] = np.arange(8)
     np.testing.assert_array_equal(features(oracle)[0, FEATURE_DIM:], np.arange(8))
+
+
+def test_v2_features_are_the_tracking_errors_in_the_vehicles_yaw_frame():
+    """v2 appends (e_f, e_l) in the yaw frame, the velocity relative to the rotating formation frame and r - w_L,
+    each checked against its definition computed here independently (rotation matrices, a cross product)."""
+    rng = np.random.default_rng(3)
+    obs = rng.normal(size=(64, 38))
+    L = swarm_env.OBS_LAYOUT
+    psi, psi_l = obs[:, L["attitude"].start + 2], obs[:, L["leader_heading"].start]
+    w_l = obs[:, L["leader_turn_rate"].start]
+    f = features(obs, "v2")
+    assert f.shape == (64, VERSIONS["v2"] + 8) and feature_dim(38, "v2") == f.shape[1]
+    np.testing.assert_array_equal(f[:, : VERSIONS["v1"]], features(obs)[:, : VERSIONS["v1"]])
+    np.testing.assert_array_equal(f[:, VERSIONS["v2"] :], obs[:, 30:].astype(np.float32))
+
+    def rot(a):  # columns: the frame's forward and left/lateral axes in the ground frame
+        return np.stack([np.stack([np.cos(a), np.sin(a)], -1), np.stack([-np.sin(a), np.cos(a)], -1)], -1)
+
+    leader_axes = np.stack([np.stack([np.cos(psi_l), np.sin(psi_l)], -1),
+                            np.stack([np.sin(psi_l), -np.cos(psi_l)], -1)], -1)  # fmt: skip  # forward, left
+    e_ground = np.einsum("kij,kj->ki", leader_axes, obs[:, L["formation_error"]][:, :2])
+    yaw = rot(psi)
+    np.testing.assert_allclose(f[:, 31:33], np.einsum("kji,kj->ki", yaw, e_ground), rtol=1e-5, atol=1e-5)
+    r = obs[:, L["position"]][:, :2] - obs[:, L["leader_position"]][:, :2]
+    v_frame = obs[:, L["leader_velocity"]] + np.cross(np.stack([np.zeros(64), np.zeros(64), w_l], -1),
+                                                      np.pad(r, ((0, 0), (0, 1))))[:, :2]  # fmt: skip
+    v_rel = obs[:, L["velocity"]][:, :2] - v_frame
+    np.testing.assert_allclose(f[:, 33:35], np.einsum("kji,kj->ki", yaw, v_rel), rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(f[:, 35], obs[:, L["rates"].start + 2] - w_l, rtol=1e-5, atol=1e-5)
+    # a vehicle carried round by the leader's in-place turn, in its slot, has zero relative velocity
+    one = np.zeros((1, 30))
+    one[0, L["position"]] = [0.3, -0.4, -0.7]
+    one[0, L["leader_turn_rate"]] = 0.8
+    one[0, L["velocity"]][:2] = 0.8 * np.array([0.4, 0.3])
+    assert np.abs(features(one, "v2")[0, 33:35]).max() < 1e-6 and np.abs(features(one)[0, 13:15]).max() > 0.3
+    with pytest.raises(ConfigError, match="unknown feature version 'v9'"):
+        features(obs, "v9")
 
 
 def test_compare_cli_table_paired_differences_and_argument_errors(tmp_path, capsys):
