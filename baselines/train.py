@@ -111,15 +111,18 @@ def _policy_names() -> list[str]:
     return [n for n in agents.CLASSICAL if not agents.POLICIES[n].privileged]
 
 
-def task_vec_env(args, num_envs: int, overrides: dict):
+def task_vec_env(args, num_envs: int, overrides: dict, stagger_resets: bool = False):
     """``swarm_env.vec_env`` of the run (``agents.residual_vec_env`` over ``--base`` in residual mode), with the
-    config's ``[env]`` overrides of the scenario."""
+    config's ``[env]`` overrides of the scenario; ``stagger_resets`` (the config's ``[vec]``, training only) spreads
+    the envs' episodes over the route (``swarm_env.SwarmVecEnv``)."""
     import agents
     import swarm_env
 
     if args.action_mode == "residual":
-        return agents.residual_vec_env(args.scenario, num_envs=num_envs, base=args.base, **overrides)
-    return swarm_env.vec_env(args.scenario, num_envs=num_envs, action_mode=args.action_mode, **overrides)
+        return agents.residual_vec_env(args.scenario, num_envs=num_envs, base=args.base, stagger_resets=stagger_resets,
+                                       **overrides)  # fmt: skip
+    return swarm_env.vec_env(args.scenario, num_envs=num_envs, action_mode=args.action_mode,
+                             stagger_resets=stagger_resets, **overrides)  # fmt: skip
 
 
 def center_initial_action(model, algo: str, action: float) -> None:
@@ -153,19 +156,20 @@ def _features_wrapper():
         """The policy's observation features (``agents.features``) in place of the env's observations (also in
         ``infos[i]["terminal_observation"]``), before normalisation."""
 
-        def __init__(self, venv) -> None:
-            n = feature_dim(venv.observation_space.shape[0])
+        def __init__(self, venv, version: str) -> None:
+            self.version = version
+            n = feature_dim(venv.observation_space.shape[0], version)
             super().__init__(venv, observation_space=gymnasium.spaces.Box(-np.inf, np.inf, (n,), np.float32))
 
         def reset(self):
-            return features(self.venv.reset())
+            return features(self.venv.reset(), self.version)
 
         def step_wait(self):
             obs, rew, done, infos = self.venv.step_wait()
             for info in infos:
                 if "terminal_observation" in info:
-                    info["terminal_observation"] = features(info["terminal_observation"][None])[0]
-            return features(obs), rew, done, infos
+                    info["terminal_observation"] = features(info["terminal_observation"][None], self.version)[0]
+            return features(obs, self.version), rew, done, infos
 
     return VecFeatures
 
@@ -175,9 +179,9 @@ def make_envs(args, cfg: dict):
     from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 
     norm = cfg["normalize"]
-    train = VecMonitor(task_vec_env(args, args.num_envs, cfg["env"]))
+    train = VecMonitor(task_vec_env(args, args.num_envs, cfg["env"], stagger_resets=cfg["vec"]["stagger_resets"]))
     if cfg["features"]["version"]:
-        train = _features_wrapper()(train)
+        train = _features_wrapper()(train, cfg["features"]["version"])
     train.seed(args.seed)
     train = VecNormalize(train, norm_obs=norm["norm_obs"], norm_reward=norm["norm_reward"],
                          clip_obs=norm["clip_obs"], gamma=norm["gamma"])  # fmt: skip
@@ -195,7 +199,7 @@ def main(argv: list[str] | None = None) -> Path:
     cfg = load_config(args.config)
     if args.resume is not None:  # the run's own environment, features and initialisation
         saved = json.loads((args.out / "config.json").read_text())
-        for key in ("env", "features", "init"):
+        for key in ("env", "features", "init", "vec"):
             if key in saved:
                 cfg[key] = saved[key]
     from swarm_env.errors import SwarmEnvError
@@ -238,6 +242,7 @@ def main(argv: list[str] | None = None) -> Path:
         "normalize": cfg["normalize"],
         "init": cfg["init"],
         "features": cfg["features"],
+        "vec": cfg["vec"],
         "env": cfg["env"],
         "residual_scale": swarm_scenario(args.scenario, cfg["env"]).residual_scale,
         "scenario": repr(swarm_scenario(args.scenario, cfg["env"])),
@@ -253,7 +258,7 @@ def main(argv: list[str] | None = None) -> Path:
         CheckpointCallback(save_freq=max(1, args.checkpoint_freq // slots), save_path=str(out / "checkpoints"),
                            save_vecnormalize=True),
         TaskEval(args, eval_freq=max(1, args.eval_freq // slots), out=out / "eval",
-                 features=bool(cfg["features"]["version"]), overrides=cfg["env"]),
+                 features=cfg["features"]["version"], overrides=cfg["env"]),
     ])  # fmt: skip
     t0 = time.perf_counter()
     model.learn(total_timesteps=args.timesteps, callback=callbacks, progress_bar=not args.no_progress,
@@ -278,15 +283,15 @@ def _task_eval():
     class _ModelPolicy:
         """The model in training as a batched policy: observations normalised with the current statistics."""
 
-        def __init__(self, model, features: bool) -> None:
-            self.model, self.features = model, features
+        def __init__(self, model, features: str) -> None:
+            self.model, self.features = model, features  # the feature version, "" for the raw observation
 
         def reset(self, seed=None, slots=None) -> None:
             pass
 
         def act_array(self, obs, truth=None):
             if self.features:
-                obs = features(obs)
+                obs = features(obs, self.features)
             x = self.model.get_vec_normalize_env().normalize_obs(obs)
             return np.clip(self.model.predict(x, deterministic=True)[0], -1.0, 1.0)
 
@@ -297,7 +302,7 @@ def _task_eval():
         RMSE), ``evaluations.npz`` (SB3's layout: timesteps, results, ep_lengths) and ``best_model.zip`` with its
         ``best_vecnormalize.pkl`` (the highest mean return)."""
 
-        def __init__(self, args, eval_freq: int, out: Path, features: bool, overrides: dict) -> None:
+        def __init__(self, args, eval_freq: int, out: Path, features: str, overrides: dict) -> None:
             super().__init__()
             self.args, self.eval_freq, self.out, self.features = args, eval_freq, out, features
             self.overrides = overrides

@@ -81,14 +81,14 @@ def test_saved_model_reloads_and_acts_like_the_trained_one(runs, algo):
     a = agents.load(runs[algo], env)
     b = agents.load(runs[algo] / "model.zip", env)
     assert isinstance(a, agents.LearnedPolicy)
-    from agents.features import features
+    from agents.features import VERSION, features
     from baselines.train import _features_wrapper
 
-    vec = _features_wrapper()(swarm_env.vec_env("nominal", num_envs=1))  # the training run's observation
+    vec = _features_wrapper()(swarm_env.vec_env("nominal", num_envs=1), VERSION)  # the training run's observation
     stats = VecNormalize.load(str(runs[algo] / "vecnormalize.pkl"), vec)
     for _ in range(20):
         act_a, act_b = a.act(obs), b.act(obs)
-        x = stats.normalize_obs(features(np.stack(list(obs.values()))))
+        x = stats.normalize_obs(features(np.stack(list(obs.values())), VERSION))
         ref, _ = a.model.predict(x, deterministic=True)
         for k, agent in enumerate(obs):
             np.testing.assert_array_equal(act_a[agent], act_b[agent])
@@ -132,7 +132,9 @@ def test_eval_progress_is_the_task_metrics_on_held_out_seeds(runs):
     assert [int(r.split(",")[0]) for r in lines[1:]] == [256, 512]
     assert (runs["ppo"] / "eval" / "best_model.zip").is_file()
     cfg = json.loads((runs["ppo"] / "config.json").read_text())
-    assert cfg["features"]["version"] == "v1" and cfg["init"]["motors_at_hover"]
+    from agents.features import VERSION
+
+    assert cfg["features"]["version"] == VERSION and cfg["init"]["motors_at_hover"] and cfg["vec"]["stagger_resets"]
 
 
 def test_initial_policy_hovers_in_motors_mode(runs, tmp_path):
