@@ -37,7 +37,8 @@ def plot(runs: list[Path], labels: list[str], out: Path, target_rmse: float | No
         p = read_progress(run)
         if not p:
             continue
-        minutes = [w / 60.0 for w in p["wall_s"]]
+        # training time (wall time less the evaluations'), or the wall time of runs recorded before it was kept
+        minutes = [w / 60.0 for w in p.get("train_s", p["wall_s"])]
         axes[0].plot(minutes, p["return"], marker=".", label=label)
         axes[1].plot(minutes, p["crash_rate"], marker=".", label=label)
         axes[2].plot(minutes, [100 * v for v in p["formation_rmse_m"]], marker=".", label=label)
@@ -52,10 +53,11 @@ def plot(runs: list[Path], labels: list[str], out: Path, target_rmse: float | No
         label = f"{reference[0]}: {100 * reference[1]:.1f} cm"
         axes[2].axhline(100 * reference[1], color="g", lw=0.8, ls=":", label=label)
     for ax in axes:
-        ax.set_xlabel("training wall time [min]")
+        ax.set_xlabel("training time [min]")
         ax.grid(alpha=0.3)
-    axes[2].legend(fontsize=7, loc="upper right")
-    fig.suptitle("held-out evaluation episodes during training (baselines.train, 2-core CPU)")
+    axes[2].legend(fontsize=7, loc="best")
+    fig.suptitle("held-out evaluation episodes during training (baselines.train, 2-core CPU; training time is the "
+                 "wall time less the evaluations')")
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_name(out.name + ".tmp.png")
     fig.savefig(tmp, dpi=110)

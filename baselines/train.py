@@ -91,7 +91,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--eval-freq", type=positive_int, default=250_000, help="environment steps")
     ap.add_argument("--eval-episodes", type=positive_int, default=20)
     ap.add_argument("--max-minutes", type=positive_float, default=None,
-                    help="stop after this wall time (the model and statistics are saved as at the end)")
+                    help="stop after this much training: wall time less the held-out evaluations' (the model "
+                         "and statistics are saved as at the end)")
     ap.add_argument("--no-progress", action="store_true", help="no progress bar")
     args = ap.parse_args(argv)
     if args.resume is not None:
@@ -253,12 +254,13 @@ def main(argv: list[str] | None = None) -> Path:
     }
     if args.resume is None:
         (out / "config.json").write_text(json.dumps(resolved, indent=2, default=str))
+    evaluator = TaskEval(args, eval_freq=max(1, args.eval_freq // slots), out=out / "eval",
+                         features=cfg["features"]["version"], overrides=cfg["env"])  # fmt: skip
     callbacks = CallbackList([
-        *([WallClockLimit(60.0 * args.max_minutes)] if args.max_minutes else []),
+        *([WallClockLimit(60.0 * args.max_minutes, evaluator)] if args.max_minutes else []),
         CheckpointCallback(save_freq=max(1, args.checkpoint_freq // slots), save_path=str(out / "checkpoints"),
                            save_vecnormalize=True),
-        TaskEval(args, eval_freq=max(1, args.eval_freq // slots), out=out / "eval",
-                 features=cfg["features"]["version"], overrides=cfg["env"]),
+        evaluator,
     ])  # fmt: skip
     t0 = time.perf_counter()
     model.learn(total_timesteps=args.timesteps, callback=callbacks, progress_bar=not args.no_progress,
@@ -266,8 +268,9 @@ def main(argv: list[str] | None = None) -> Path:
     wall = time.perf_counter() - t0
     model.save(out / "model.zip")
     model.get_vec_normalize_env().save(str(out / "vecnormalize.pkl"))
-    print(f"trained {args.algo} on {args.scenario} for {model.num_timesteps} steps ({slots} slots) in {wall:.0f} s; "
-          f"wrote {out / 'model.zip'}, {out / 'vecnormalize.pkl'}, {out / 'config.json'}")  # fmt: skip
+    print(f"trained {args.algo} on {args.scenario} for {model.num_timesteps} steps ({slots} slots) in "
+          f"{wall - evaluator.eval_s:.0f} s (and {evaluator.eval_s:.0f} s of held-out evaluation, {wall:.0f} s in "
+          f"all); wrote {out / 'model.zip'}, {out / 'vecnormalize.pkl'}, {out / 'config.json'}")  # fmt: skip
     train.close()
     return out
 
@@ -298,15 +301,17 @@ def _task_eval():
     class TaskEval(BaseCallback):
         """Every ``eval_freq`` calls: ``--eval-episodes`` held-out episodes (seeds ``seed + 10000 + k``, the same
         each time) flown by the deterministic policy on the batched core (``baselines.batched_eval``).
-        Writes ``progress.csv`` (timesteps, wall time, mean follower return, crash rate, formation and height
-        RMSE), ``evaluations.npz`` (SB3's layout: timesteps, results, ep_lengths) and ``best_model.zip`` with its
-        ``best_vecnormalize.pkl`` (the highest mean return)."""
+        Writes ``progress.csv`` (timesteps, wall time, training time (the wall time less the evaluations'),
+        mean follower return, crash rate, formation and height RMSE), ``evaluations.npz`` (SB3's layout:
+        timesteps, results, ep_lengths) and ``best_model.zip`` with its ``best_vecnormalize.pkl`` (the highest
+        mean return)."""
 
         def __init__(self, args, eval_freq: int, out: Path, features: str, overrides: dict) -> None:
             super().__init__()
             self.args, self.eval_freq, self.out, self.features = args, eval_freq, out, features
             self.overrides = overrides
             self.rows, self.results, self.lengths, self.best = [], [], [], -np.inf
+            self.eval_s = 0.0  # wall time spent in evaluate(), not counted by --max-minutes (WallClockLimit)
 
         def _on_training_start(self) -> None:
             self.out.mkdir(parents=True, exist_ok=True)
@@ -318,6 +323,7 @@ def _task_eval():
             return True
 
         def evaluate(self) -> None:
+            t_start = time.perf_counter()
             a = self.args
             extra = dict(self.overrides)
             if a.action_mode == "residual":
@@ -329,8 +335,9 @@ def _task_eval():
             s = res.summary()
             steps = self.model.num_timesteps
             lengths = np.where(np.isfinite(res.crash_s), res.crash_s, np.nan)
-            row = {"timesteps": steps, "wall_s": round(time.perf_counter() - self.t0, 1),
-                   "return": s["return"][0], "crash_rate": s["crash_rate"][0],
+            wall = time.perf_counter() - self.t0
+            row = {"timesteps": steps, "wall_s": round(wall, 1), "train_s": round(wall - self.eval_s - (
+                       time.perf_counter() - t_start), 1), "return": s["return"][0], "crash_rate": s["crash_rate"][0],
                    "formation_rmse_m": s["formation_rmse_m"][0], "height_rmse_m": s["height_rmse_m"][0],
                    "mean_crash_s": float(np.nanmean(lengths)) if np.isfinite(lengths).any() else None}  # fmt: skip
             self.rows.append(row)
@@ -352,6 +359,7 @@ def _task_eval():
                 self.best = row["return"]
                 self.model.save(self.out / "best_model.zip")
                 self.model.get_vec_normalize_env().save(str(self.out / "best_vecnormalize.pkl"))
+            self.eval_s += time.perf_counter() - t_start
 
     return TaskEval
 
@@ -360,17 +368,20 @@ def _wall_clock_limit():
     from stable_baselines3.common.callbacks import BaseCallback
 
     class WallClockLimit(BaseCallback):
-        """Stops training once ``seconds`` of wall time have passed (checked every step)."""
+        """Stops training once ``seconds`` of training have passed (checked every step): wall time less the time
+        spent in the held-out evaluations of ``evaluator`` (a ``TaskEval``), so that evaluating more often does not
+        shorten training."""
 
-        def __init__(self, seconds: float) -> None:
+        def __init__(self, seconds: float, evaluator=None) -> None:
             super().__init__()
-            self.seconds = seconds
+            self.seconds, self.evaluator = seconds, evaluator
 
         def _on_training_start(self) -> None:
             self.t0 = time.perf_counter()
 
         def _on_step(self) -> bool:
-            return time.perf_counter() - self.t0 < self.seconds
+            spent = self.evaluator.eval_s if self.evaluator is not None else 0.0
+            return time.perf_counter() - self.t0 - spent < self.seconds
 
     return WallClockLimit
 

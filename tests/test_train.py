@@ -128,7 +128,9 @@ def test_cli_rejects_bad_arguments_before_any_compute(tmp_path):
 
 def test_eval_progress_is_the_task_metrics_on_held_out_seeds(runs):
     lines = (runs["ppo"] / "eval" / "progress.csv").read_text().splitlines()
-    assert lines[0] == "timesteps,wall_s,return,crash_rate,formation_rmse_m,height_rmse_m,mean_crash_s"
+    assert lines[0] == "timesteps,wall_s,train_s,return,crash_rate,formation_rmse_m,height_rmse_m,mean_crash_s"
+    wall, train = (np.array([float(r.split(",")[k]) for r in lines[1:]]) for k in (1, 2))
+    assert np.all(train <= wall) and np.all(train > 0)  # the evaluations' own time is not training time
     assert [int(r.split(",")[0]) for r in lines[1:]] == [256, 512]
     assert (runs["ppo"] / "eval" / "best_model.zip").is_file()
     cfg = json.loads((runs["ppo"] / "config.json").read_text())
@@ -215,3 +217,28 @@ def test_shipped_models_load_match_the_code_and_act_on_every_face(name):
     vec.seed(0)
     out = vpol.act_array(vec.reset())
     assert out.shape == (6, 4) and np.isfinite(out).all()
+
+
+def test_max_minutes_counts_training_time_not_the_held_out_evaluations(monkeypatch):
+    """--max-minutes (WallClockLimit) stops on wall time less the time the TaskEval callback spent evaluating."""
+    import time
+    import types
+
+    from baselines import train
+
+    clock = [100.0]
+    monkeypatch.setattr(time, "perf_counter", lambda: clock[0])
+    evaluator = types.SimpleNamespace(eval_s=0.0)
+    limit = train._wall_clock_limit()(60.0, evaluator)
+    limit._on_training_start()
+    clock[0] += 59.0
+    assert limit._on_step()
+    clock[0] += 30.0
+    evaluator.eval_s = 30.0  # 89 s of wall time, 30 of them in evaluations: 59 s of training
+    assert limit._on_step()
+    clock[0] += 2.0
+    assert not limit._on_step()
+    plain = train._wall_clock_limit()(60.0)  # no evaluator: plain wall time
+    plain._on_training_start()
+    clock[0] += 61.0
+    assert not plain._on_step()
