@@ -70,6 +70,12 @@ def _check(version: str) -> int:
     return VERSIONS[version]
 
 
+def _yaw_frame(c, s, x, y):
+    """Ground-frame vectors ``(x, y)`` in the yaw frame of headings with cosine ``c`` and sine ``s``: forward
+    ``(c, s)`` and lateral ``(-s, c)``."""
+    return c * x + s * y, -s * x + c * y
+
+
 def feature_dim(obs_dim: int, version: str = "v1") -> int:
     """Length of the ``version`` features of an observation of length ``obs_dim`` (30, or 38 with oracle
     entries). ``version`` defaults to ``"v1"``, the first map (a run records its own; new runs use
@@ -96,10 +102,8 @@ def features(obs: np.ndarray, version: str = "v1") -> np.ndarray:
     out[:, 10] = (psi - psi_l + np.pi) % (2.0 * np.pi) - np.pi
     out[:, 11] = s
     out[:, 12] = c
-    out[:, 13] = c * vx + s * vy
-    out[:, 14] = -s * vx + c * vy
-    out[:, 15] = c * lvx + s * lvy
-    out[:, 16] = -s * lvx + c * lvy
+    out[:, 13], out[:, 14] = _yaw_frame(c, s, vx, vy)
+    out[:, 15], out[:, 16] = _yaw_frame(c, s, lvx, lvy)
     out[:, 17] = o[:, _LW]
     out[:, 18] = o[:, _LS]
     out[:, 19] = o[:, _AGE]
@@ -110,18 +114,14 @@ def features(obs: np.ndarray, version: str = "v1") -> np.ndarray:
     out[:, 28:30] = o[:, _P : _P + 2]
     out[:, 30] = -o[:, _LP + 2]
     if version == "v2":
-        # (e_f, e_l) are along the leader's forward and left axes (n_L = (sin, -cos) in the z-down frame);
-        # the vehicle's yaw frame is (cos psi, sin psi), (-sin psi, cos psi), as for v_fwd, v_lat
+        # (e_f, e_l) are along the leader's forward and left axes (n_L = (sin, -cos) in the z-down frame)
         cl, sl = np.cos(psi_l), np.sin(psi_l)
         ex = o[:, _E] * cl + o[:, _E + 1] * sl
         ey = o[:, _E] * sl - o[:, _E + 1] * cl
-        out[:, 31] = c * ex + s * ey
-        out[:, 32] = -s * ex + c * ey
+        out[:, 31], out[:, 32] = _yaw_frame(c, s, ex, ey)
         w_l = o[:, _LW]
         rx, ry = o[:, _P] - o[:, _LP], o[:, _P + 1] - o[:, _LP + 1]
-        ux, uy = vx - (lvx - w_l * ry), vy - (lvy + w_l * rx)
-        out[:, 33] = c * ux + s * uy
-        out[:, 34] = -s * ux + c * uy
+        out[:, 33], out[:, 34] = _yaw_frame(c, s, vx - (lvx - w_l * ry), vy - (lvy + w_l * rx))
         out[:, 35] = o[:, _W + 2] - w_l
     out[:, base:] = o[:, OBS_DIM:]
     return out

@@ -335,9 +335,10 @@ def _task_eval():
             s = res.summary()
             steps = self.model.num_timesteps
             lengths = np.where(np.isfinite(res.crash_s), res.crash_s, np.nan)
-            wall = time.perf_counter() - self.t0
-            row = {"timesteps": steps, "wall_s": round(wall, 1), "train_s": round(wall - self.eval_s - (
-                       time.perf_counter() - t_start), 1), "return": s["return"][0], "crash_rate": s["crash_rate"][0],
+            # training time: the wall time to this evaluation's start less the earlier evaluations'
+            row = {"timesteps": steps, "wall_s": round(time.perf_counter() - self.t0, 1),
+                   "train_s": round(t_start - self.t0 - self.eval_s, 1), "return": s["return"][0],
+                   "crash_rate": s["crash_rate"][0],
                    "formation_rmse_m": s["formation_rmse_m"][0], "height_rmse_m": s["height_rmse_m"][0],
                    "mean_crash_s": float(np.nanmean(lengths)) if np.isfinite(lengths).any() else None}  # fmt: skip
             self.rows.append(row)

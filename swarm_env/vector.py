@@ -234,6 +234,7 @@ class _Batched:
 _STAGGER_STREAM = 0x57A66E
 """Second word of the seed of the staggered first-episode lengths (a stream of its own)."""
 
+
 class SwarmVecEnv(_Batched, VecEnv):
     """Stable-Baselines3 ``VecEnv`` over ``E`` formation envs: ``E x N`` slots, slot ``e * N + n`` is follower
     ``n`` of env ``e`` (parameter sharing). Observation and action spaces per slot are the ParallelEnv's
