@@ -315,7 +315,7 @@ def diagnose(row0, row1, idx, D, first, Fb, dw, f, st, cfg, out):
                 kind = INTERMITTENT
             elif dead[k, c]:
                 clam_out[j, c] = 0.0
-                cbias_out[j, c] = max(zc, 0.0)
+                cbias_out[j, c] = min(max(zc, 0.0), fmax)  # what a motor can produce: [0, F_max]
                 act_out[j, c] = True
                 # read from its produced thrust, with hysteresis (a hard-over rotor hangs near the battery's maximum,
                 # a dead one coasting down passes through the stuck band once): kept until the thrust is 10 % of

@@ -22,6 +22,7 @@ import numpy as np
 
 from swarm_env import OBS_LAYOUT
 from swarm_env._deprecation import moved, renamed_attribute, renamed_kwargs
+from swarm_env._validate import check_choice
 from swarm_env.errors import ConfigError
 
 from .allocation import SAT_NONE, SAT_YAW, allocate_one, tilt_thrust_one
@@ -29,7 +30,14 @@ from .base import Policy, kernel_args, per_slot
 from .compensation import LAM_DEAD, compensate_one, fault_limits_one
 from .ismc import IntegralSMC, ISMCConfig, ISMCGains, ismc_step_one
 from .observation import applied_thrust, split_observation
-from .outer_loop import FormationGains, FormationLoop, formation_step_one, slot_tracking
+from .outer_loop import (
+    FORMATION_LAWS,
+    FormationGains,
+    FormationLoop,
+    SlotTrackingGains,
+    formation_step_one,
+    slot_tracking_one,
+)
 from .quad_model import Y_DIM
 from .quad_observer import ObserverGains, QuadReducedOrderSMO
 from .relaxed_hover import (
@@ -44,7 +52,7 @@ from .safety import SeparationGains, SeparationLayer
 ObsColumns = namedtuple(
     "ObsColumns",
     "position velocity attitude rates formation_error leader_position leader_velocity leader_heading leader_speed "
-    "leader_turn_rate slot",
+    "leader_turn_rate leader_age slot",
 )
 """First column of each observation block the cascade reads."""
 COLS = ObsColumns(*(OBS_LAYOUT[name].start for name in ObsColumns._fields))
@@ -66,33 +74,67 @@ InnerOutput = namedtuple("InnerOutput", "cmd S F_des y_ref")
 of the allocation [N], the references ``(h, phi, theta, psi)``."""
 
 
+LAW_CODES = {law: c for c, law in enumerate(FORMATION_LAWS)}
+"""The kernels' code of each formation law (``agents.outer_loop.FORMATION_LAWS``)."""
+_HOLONOMIC = LAW_CODES["holonomic"]
+
+
 @nb.njit(cache=True)
-def _outer_kernel(idx, obs, cols, d, dt, fg, f_int, f_psi, f_init, acc_out, psi_ref_out, vw_out):
-    """Outer loop (Eq. 22-24) of the rows: ``(V*, w*)``, the heading reference and the horizontal acceleration
-    command of each (the separation filter may change the latter before the inner loop)."""
+def _outer_kernel(idx, obs, cols, d, dt, law, fg, sg, hg, pinned, f_int, f_psi, f_init, acc_out, psi_ref_out, vw_out):
+    """Outer loop of the rows: the horizontal acceleration command (the separation filter may change it before
+    the inner loop), the heading reference and the yaw-rate feed-forward of each. ``law`` (:data:`LAW_CODES`):
+    holonomic slot tracking (``agents.outer_loop.slot_tracking_one``, gains ``sg``) or the paper's Eq. 22-24
+    (``formation_step_one``, gains ``fg``; ``vw_out`` gets its ``(V*, w*)``). A row flying in relaxed hover
+    (``pinned >= 0``: it spins in yaw, its heading means nothing) has its centre track the slot's under either law
+    (gains ``hg``, ``agents.outer_loop.hover_tracking``)."""
     cols = ObsColumns(*cols)
-    e0, s0, v0 = cols.formation_error, cols.slot, cols.velocity
+    e0, s0, p0, v0, a0 = cols.formation_error, cols.slot, cols.position, cols.velocity, cols.attitude
+    lp0, lh, ls, lw, la = (
+        cols.leader_position,
+        cols.leader_heading,
+        cols.leader_speed,
+        cols.leader_turn_rate,
+        cols.leader_age,
+    )
+    msg = np.empty(6)
     for j in range(idx.size):
         o = obs[j]
-        ax, ay, psi_ref, vs, ws = formation_step_one(
-            idx[j],
-            o[e0],
-            o[e0 + 1],
-            o[s0],
-            o[s0 + 1],
-            o[cols.attitude + 2],
-            o[cols.leader_heading],
-            o[cols.leader_speed],
-            o[cols.leader_turn_rate],
-            o[v0],
-            o[v0 + 1],
-            f_int,
-            f_psi,
-            f_init,
-            d,
-            dt,
-            fg,
-        )
+        k = idx[j]
+        msg[0], msg[1], msg[2], msg[3], msg[4], msg[5] = o[lp0], o[lp0 + 1], o[lh], o[ls], o[lw], o[la]
+        ax = ay = heading = 0.0
+        if law == _HOLONOMIC or pinned[j] >= 0:
+            if pinned[j] >= 0:
+                f, l, dcp, g = o[s0] - d, o[s0 + 1], 0.0, hg
+            else:
+                f, l, dcp, g = o[s0], o[s0 + 1], d, sg
+            ax, ay, heading = slot_tracking_one(
+                k, o[p0], o[p0 + 1], o[v0], o[v0 + 1], o[a0 + 2], msg, f, l, dcp, dt, f_int, g
+            )
+        if law == _HOLONOMIC:
+            psi_ref = (heading + math.pi) % (2.0 * math.pi) - math.pi
+            vs, ws = o[ls], o[lw]  # the leader's speed and turn rate: the yaw-rate feed-forward
+        else:
+            bx, by, psi_ref, vs, ws = formation_step_one(
+                k,
+                o[e0],
+                o[e0 + 1],
+                o[s0],
+                o[s0 + 1],
+                o[a0 + 2],
+                o[lh],
+                o[ls],
+                o[lw],
+                o[v0],
+                o[v0 + 1],
+                f_int,
+                f_psi,
+                f_init,
+                d,
+                dt,
+                fg,
+            )
+            if pinned[j] < 0:
+                ax, ay = bx, by
         acc_out[j, 0] = ax
         acc_out[j, 1] = ay
         psi_ref_out[j] = psi_ref
@@ -206,9 +248,15 @@ class FTCCascade(Policy):
         observer_gains: ObserverGains | None = None,
         separation_gains: SeparationGains | None = None,
         relaxed_hover_gains: RelaxedHoverGains | None = None,
+        formation_law: str = "holonomic",
+        slot_tracking_gains: SlotTrackingGains | None = None,
         **params,
     ) -> None:
+        self.formation_law = check_choice(self.name, "formation_law", formation_law, FORMATION_LAWS, "formation laws")
         self._fg, self._ig, self._og = formation_gains, ismc_gains, observer_gains
+        self.slot_tracking_gains = slot_tracking_gains or SlotTrackingGains()
+        if self.formation_law == "holonomic":  # the position loop must be slower than the tilt it commands
+            self.slot_tracking_gains.check_separation(min((ismc_gains or ISMCGains()).lam[1:3]))
         self.separation_gains = separation_gains or SeparationGains()
         self.relaxed_hover_gains = relaxed_hover_gains or RelaxedHoverGains()
         super().__init__(env, **params)
@@ -216,7 +264,7 @@ class FTCCascade(Policy):
     def _reset_state(self) -> None:
         n = self.num_slots
         p = self.params
-        self.outer = FormationLoop(self.d, self.dt, self._fg)
+        self.outer = FormationLoop(self.d, self.dt, self._fg, self.formation_law, self.slot_tracking_gains)
         self.outer.reset(n)
         self.ismc = IntegralSMC(p, self.dt, self._ig)
         self.ismc.reset(n)
@@ -248,7 +296,7 @@ class FTCCascade(Policy):
         )
         self._inner_state = InnerState(self.ismc.integral, self.ismc.started, self.saturated, self.tau_hat)
         self._inner_args = kernel_args(self._inner_state), kernel_args(self._inner_cfg)
-        self._outer_gains = kernel_args(self.outer.vector)
+        self._outer_gains = kernel_args((self.outer.vector, self.outer.slot_vector, self.outer.hover_vector))
 
     def _components(self):
         return (self.outer, self.ismc, self.separation_layer) + ((self.observer,) if self.observer is not None else ())
@@ -259,13 +307,17 @@ class FTCCascade(Policy):
         out = InnerOutput(np.empty((k, 4)), np.empty((k, 4)), np.empty((k, 4)), np.empty((k, 4)))
         vw = np.empty((k, 2))
         acc, psi_refs = np.empty((k, 2)), np.empty(k)
+        dead = np.asarray(active, dtype=bool) & (lam < LAM_DEAD)  # motors that do not respond, allocated around
+        pinned = self._pinned(dead)
         _outer_kernel(
             idx,
             obs,
             _COLS_ARGS,
             self.d,
             self.dt,
-            self._outer_gains,
+            LAW_CODES[self.formation_law],
+            *self._outer_gains,
+            pinned,
             self.outer.integral,
             self.outer.psi_ref,
             self.outer.initialized,
@@ -273,23 +325,6 @@ class FTCCascade(Policy):
             psi_refs,
             vw,
         )
-        dead = np.asarray(active, dtype=bool) & (lam < LAM_DEAD)  # motors that do not respond, allocated around
-        pinned = self._pinned(dead)
-        spin = pinned >= 0
-        if spin.any():  # relaxed hover: the slot is tracked holonomically (the heading spins)
-            o = obs[spin]
-            p, v, lp, lv = COLS.position, COLS.velocity, COLS.leader_position, COLS.leader_velocity
-            acc[spin] = slot_tracking(
-                o[:, p : p + 2],
-                o[:, v : v + 2],
-                o[:, lp : lp + 2],
-                o[:, lv : lv + 2],
-                o[:, COLS.leader_heading],
-                o[:, COLS.leader_turn_rate],
-                o[:, COLS.slot : COLS.slot + 2],
-                self.d,
-                self.outer.gains,
-            )
         self.pinned[idx] = pinned
         # followers that cannot follow their commands: a motor that does not respond, allocated around
         separating = self.separation_layer(idx, obs, acc, dead.any(axis=1))
@@ -343,7 +378,7 @@ class SMOFTC(FTCCascade):
     around), and an intermittent motor only while its fault shows. A vehicle with one motor that does not respond
     flies in relaxed hover (``agents.relaxed_hover``; ``relaxed_hover_gains=RelaxedHoverGains(enabled=False)``: the
     Euler-angle loop with yaw given up): yaw spins free, the thrust direction is flown by a gain-scheduled LQR and
-    the slot is tracked holonomically (``agents.outer_loop.slot_tracking``).
+    the slot's centre is tracked holonomically (``agents.outer_loop.slot_tracking_one``).
     """
 
     name = "smo_ftc"

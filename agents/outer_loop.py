@@ -1,4 +1,15 @@
-"""Outer loop: the PI formation law of Eq. 22-24 and its realisation on a quadrotor.
+"""Outer loop: the formation laws, the paper's unicycle PI law (Eq. 22-24) and holonomic slot tracking.
+
+Two laws turn the leader's message and the follower's state into a horizontal acceleration command and a
+heading reference (:data:`FORMATION_LAWS`; ``agents.make("smo_ftc", env, formation_law=...)``):
+
+* ``"holonomic"`` (the default for quadrotor followers): the follower's control point tracks its slot as a
+  point moving rigidly with the leader, with the slot's velocity and acceleration as feed-forward, and the yaw is
+  held to the leader's heading separately (:func:`slot_tracking_one`, :class:`SlotTrackingGains`). A quadrotor
+  can accelerate in any horizontal direction at once; it need not turn before it moves.
+* ``"paper"``: the paper's law, written for unicycle (ground-robot) followers, below.
+
+The paper's law:
 
 For follower ``i`` and its target ``j`` (the leader), Eq. 20 reads ``de = b + M(psi_i - psi_j) [V_i; w_i]``
 with ``b = [-V_j - l w_j; f w_j]`` and ``M = [[cos, -d sin], [-sin, -d cos]]``. Choosing
@@ -24,8 +35,13 @@ import numba as nb
 import numpy as np
 
 from swarm_env._deprecation import renamed_kwargs
+from swarm_env._validate import check_choice, check_real
 
 from .errors import DesignError
+from .references import extrapolate_one, offset_point_one
+
+FORMATION_LAWS = ("holonomic", "paper")
+"""The formation laws of the cascades (``formation_law=``): holonomic slot tracking, the paper's Eq. 22-24."""
 
 FormationVector = namedtuple(
     "FormationVector",
@@ -63,6 +79,126 @@ class FormationGains:
         tilt = math.radians(self.max_tilt_deg)
         values = (*self.kp, *self.ki, self.integral_limit, self.max_speed, self.max_turn_rate, self.velocity_gain)
         return FormationVector(*(float(v) for v in (*values, self.max_acc, tilt, self.yaw_lead_limit)))
+
+
+SlotVector = namedtuple("SlotVector", "kp kv ki integral_limit max_speed max_acc")
+"""The slot tracker's gains packed for the numba kernels: position-to-velocity gain ``kp`` [1/s], velocity gain
+``kv`` [1/s], integral gain ``ki`` [1/s^3], the bound of the integrator's acceleration [m/s^2], of the position
+correction's speed [m/s] and of the acceleration command [m/s^2]."""
+
+
+@dataclass(frozen=True)
+class SlotTrackingGains:
+    """Holonomic slot tracking (``formation_law="holonomic"``, :func:`slot_tracking_one`), designed by pole
+    placement on the horizontal double integrator (the closed velocity loop of a quadrotor that tilts fast compared
+    with it).
+
+    With the position error ``e`` of the control point, the command ``a = a_s + k_v (v_s + k_p e - v) + k_i int e``
+    (``a_s, v_s`` the slot's acceleration and velocity) gives the error dynamics ``s^3 + k_v s^2 + k_v k_p s +
+    k_i``; placing the poles at ``-alpha w_n`` and at ``w_n`` with damping ``zeta``,
+    ``(s + alpha w_n)(s^2 + 2 zeta w_n s + w_n^2)``, gives ``k_v = (2 zeta + alpha) w_n``,
+    ``k_v k_p = (1 + 2 zeta alpha) w_n^2`` and ``k_i = alpha w_n^3`` (:meth:`vector`).
+
+    Attributes:
+        bandwidth: ``w_n`` [rad/s]; it must stay below half the attitude loop's slowest tilt pole (the ISMC's
+            ``Lambda`` for roll and pitch, 6 rad/s by default: :meth:`check_separation`), the time-scale separation
+            the double-integrator model needs.
+        damping: ``zeta``.
+        integral_ratio: ``alpha``, the integral pole relative to ``w_n`` (0: no integral action).
+        integral_limit: bound of the integrator's acceleration ``|k_i int e|`` per axis [m/s^2] (it rejects a
+            mean wind's drag; the bound keeps it from winding up while the vehicle is held off its slot).
+        max_speed: bound of the position correction ``|k_p e|`` [m/s] (a follower far from its slot closes at
+            this speed relative to the slot, not at one proportional to the distance).
+        max_acc: bound of the horizontal acceleration command [m/s^2].
+    """
+
+    bandwidth: float = 2.5
+    damping: float = 0.8
+    integral_ratio: float = 0.1
+    integral_limit: float = 1.0
+    max_speed: float = 1.0
+    max_acc: float = 3.0
+
+    def __post_init__(self) -> None:
+        for name, lo_open, hi, unit in (
+            ("bandwidth", True, 50.0, "rad/s"),
+            ("damping", True, 10.0, ""),
+            ("integral_ratio", False, 10.0, ""),
+            ("integral_limit", False, 100.0, "m/s^2"),
+            ("max_speed", True, 100.0, "m/s"),
+            ("max_acc", True, 100.0, "m/s^2"),
+        ):
+            v = check_real("SlotTrackingGains", name, getattr(self, name), 0.0, hi, lo_open=lo_open, unit=unit)
+            object.__setattr__(self, name, v)
+
+    def vector(self) -> SlotVector:
+        """The pole-placement gains (see the class docstring) packed for the kernels (:class:`SlotVector`)."""
+        w, z, a = self.bandwidth, self.damping, self.integral_ratio
+        kv = (2.0 * z + a) * w
+        kp = (1.0 + 2.0 * z * a) * w * w / kv
+        return SlotVector(kp, kv, a * w**3, self.integral_limit, self.max_speed, self.max_acc)
+
+    def check_separation(self, attitude_lambda: float) -> None:
+        """Raise :class:`~agents.errors.DesignError` unless ``bandwidth <= attitude_lambda / 2`` (the roll/pitch
+        loop's slowest pole [rad/s], ``ISMCGains.lam``)."""
+        if self.bandwidth > 0.5 * attitude_lambda:
+            raise DesignError(
+                f"SlotTrackingGains.bandwidth = {self.bandwidth} rad/s is above half the attitude loop's tilt pole "
+                f"({attitude_lambda} rad/s, ISMCGains.lam for roll and pitch): the position loop would not be slower "
+                f"than the tilt it commands; use a bandwidth of at most {0.5 * attitude_lambda:g} rad/s or a faster "
+                "attitude loop"
+            )
+
+
+def hover_tracking(formation_gains: FormationGains) -> SlotVector:
+    """The slot tracker's gains for a vehicle in relaxed hover (``agents.relaxed_hover``): the outer loop's
+    ``kp[0]`` on the position and ``velocity_gain`` on the velocity, no integral action, its speed and acceleration
+    limits."""
+    g = formation_gains
+    return SlotVector(float(g.kp[0]), float(g.velocity_gain), 0.0, 0.0, float(g.max_speed), float(g.max_acc))
+
+
+@nb.njit(cache=True)
+def slot_tracking_one(k, px, py, vx, vy, psi, msg, f, l, d, dt, integral, g):
+    """Holonomic tracking of follower ``k``'s slot: its horizontal acceleration command ``(a_x, a_y)`` [m/s^2]
+    and the leader's heading now [rad].
+
+    The leader's message ``msg`` (``x, y, psi, speed, turn rate, age``) is extrapolated by its age
+    (:func:`agents.references.extrapolate_one`); the target, the point at ``(f, l)`` in the leader's frame, moves
+    rigidly with it (:func:`agents.references.offset_point_one`). The point tracked is the control point ``d``
+    ahead of the centre along the current heading ``psi`` (the point Eq. 19's errors measure): the centre's
+    reference is the target less ``d e_psi``, whose heading is taken to turn at the leader's rate (``d = 0``: the
+    centre tracks the target). ``a = a_s + k_v (v_s + sat(k_p e) - v) + sat(k_i int e)``, ``|a| <= max_acc``;
+    ``integral`` (n, 2) holds each slot's ``int e`` [m s] (updated in place when ``k_i > 0``); ``g``:
+    :class:`SlotVector`."""
+    kp, kv, ki, ilim, vmax, amax = g
+    x, y, hpsi = extrapolate_one(msg[0], msg[1], msg[2], msg[3], msg[4], msg[5])
+    w = msg[4]
+    tx, ty, tvx, tvy, tax, tay = offset_point_one(x, y, hpsi, msg[3], w, f, l)
+    if d != 0.0:
+        c, s = math.cos(psi), math.sin(psi)
+        tx, ty = tx - d * c, ty - d * s
+        tvx, tvy = tvx + d * w * s, tvy - d * w * c
+        tax, tay = tax + d * w * w * c, tay + d * w * w * s
+    ex, ey = tx - px, ty - py
+    cx, cy = kp * ex, kp * ey
+    n = math.sqrt(cx * cx + cy * cy)
+    if n > vmax:
+        cx *= vmax / n
+        cy *= vmax / n
+    ax = tax + kv * (tvx + cx - vx)
+    ay = tay + kv * (tvy + cy - vy)
+    if ki > 0.0:
+        lim = ilim / ki
+        integral[k, 0] = min(max(integral[k, 0] + ex * dt, -lim), lim)
+        integral[k, 1] = min(max(integral[k, 1] + ey * dt, -lim), lim)
+        ax += ki * integral[k, 0]
+        ay += ki * integral[k, 1]
+    n = math.sqrt(ax * ax + ay * ay)
+    if n > amax:
+        ax *= amax / n
+        ay *= amax / n
+    return ax, ay, hpsi
 
 
 def eq20_inverse(psi_i, psi_j, d: float) -> np.ndarray:
@@ -158,17 +294,30 @@ def formation_step_one(
 
 
 class FormationLoop:
-    """Per-agent state of the outer loop (integrators of ``(e_f, e_l)``, heading references)."""
+    """Per-agent state of the outer loop: the formation integrators (of ``(e_f, e_l)`` for the paper's law, of the
+    ground-frame position error for holonomic tracking) and the heading references; ``law`` one of
+    :data:`FORMATION_LAWS`."""
 
     slot_state = ("integral", "psi_ref", "initialized")
 
     @renamed_kwargs(gains="formation_gains")
-    def __init__(self, d: float, dt: float, formation_gains: FormationGains | None = None) -> None:
+    def __init__(
+        self,
+        d: float,
+        dt: float,
+        formation_gains: FormationGains | None = None,
+        law: str = "holonomic",
+        slot_tracking_gains: SlotTrackingGains | None = None,
+    ) -> None:
         eq20_inverse(0.0, 0.0, d)  # validates d
         self.d = d
         self.dt = dt
+        self.law = check_choice("FormationLoop", "law", law, FORMATION_LAWS, noun="formation laws")
         self.gains = formation_gains or FormationGains()
         self.vector = self.gains.vector()
+        self.slot_gains = slot_tracking_gains or SlotTrackingGains()
+        self.slot_vector = self.slot_gains.vector()
+        self.hover_vector = hover_tracking(self.gains)
 
     def reset(self, n: int) -> None:
         self.integral = np.zeros((n, 2))
@@ -176,26 +325,29 @@ class FormationLoop:
         self.initialized = np.zeros(n, dtype=np.bool_)
 
 
-@renamed_kwargs(gains="formation_gains")
-def slot_tracking(
-    pos, vel, leader_pos, leader_vel, leader_psi, leader_w, slot, d: float, formation_gains: FormationGains
-):
-    """Holonomic tracking of the formation slot, for a vehicle whose heading means nothing (relaxed hover: it
-    spins in yaw, so the unicycle law's "velocity along the heading" cannot be flown): horizontal accelerations
-    (k, 2) [m/s^2] ``a = k_v (v_slot + k_P (p_slot - p) - v)``, with the outer loop's gains and limits (``k_P`` =
-    ``kp[0]``, ``|k_P (p_slot - p)| <= max_speed``, ``|a| <= max_acc``). The slot's centre is ``p_L + (f* - d) e_L
-    + l* left_L`` (``swarm_env.Formation.slot_positions``) and moves with the leader: ``v_slot = v_L + w_L (f* - d,
-    l*)`` turned by a quarter in the leader's frame. Arrays (k, 2) and (k,)."""
-    c, s = np.cos(leader_psi), np.sin(leader_psi)
-    fwd = np.stack([c, s], axis=-1)
-    left = np.stack([s, -c], axis=-1)
-    f = slot[:, :1] - d
-    lat = slot[:, 1:2]
-    p_slot = leader_pos + f * fwd + lat * left
-    v_slot = leader_vel + leader_w[:, None] * (f * np.stack([-s, c], axis=-1) + lat * fwd)
-    corr = formation_gains.kp[0] * (p_slot - pos)
-    n = np.linalg.norm(corr, axis=1, keepdims=True)
-    corr *= np.minimum(1.0, formation_gains.max_speed / np.maximum(n, 1e-12))
-    a = formation_gains.velocity_gain * (v_slot + corr - vel)
-    n = np.linalg.norm(a, axis=1, keepdims=True)
-    return a * np.minimum(1.0, formation_gains.max_acc / np.maximum(n, 1e-12))
+def slot_tracking(pos, vel, psi, msg, slot, d: float, gains: SlotVector, dt: float = 0.02, integral=None):
+    """Array form of :func:`slot_tracking_one`: accelerations (k, 2) [m/s^2] and the leader's headings (k,) for
+    positions and velocities (k, 2), headings (k,), leader messages (k, 6) (``x, y, psi, speed, turn rate, age``)
+    and slots (k, 2) ``(f, l)`` [m]; ``gains`` a :class:`SlotVector` (``SlotTrackingGains().vector()``,
+    :func:`hover_tracking`); ``integral`` (k, 2) is updated in place (zeros if None)."""
+    k = len(pos)
+    integral = np.zeros((k, 2)) if integral is None else integral
+    acc, heading = np.empty((k, 2)), np.empty(k)
+    for j in range(k):
+        ax, ay, heading[j] = slot_tracking_one(
+            j,
+            pos[j, 0],
+            pos[j, 1],
+            vel[j, 0],
+            vel[j, 1],
+            psi[j],
+            msg[j],
+            slot[j, 0],
+            slot[j, 1],
+            d,
+            dt,
+            integral,
+            tuple(gains),
+        )
+        acc[j] = ax, ay
+    return acc, heading

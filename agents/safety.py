@@ -87,7 +87,7 @@ class SeparationGains:
 
 
 @nb.njit(cache=True)
-def _constraints_one(i, rows, pos, vel, leader, leader_acc, dist, impaired, achieved, g, normals, bounds):
+def _constraints_one(i, rows, pos, vel, leader, leader_acc, dist, impaired, achieved, nominal, g, normals, bounds):
     """The half-spaces ``n . a_i >= b`` of row ``i`` against the other ``rows`` of its env and the leader;
     returns their number."""
     ds, lam, horizon = g.distance, g.rate, g.horizon
@@ -101,8 +101,10 @@ def _constraints_one(i, rows, pos, vel, leader, leader_acc, dist, impaired, achi
             dvx, dvy = vel[i, 0] - vel[j, 0], vel[i, 1] - vel[j, 1]
             if impaired[j] and not impaired[i]:  # it cannot be relied on to do its half: take all of it
                 share, ajx, ajy = 1.0, achieved[j, 0] - dist[i, 0], achieved[j, 1] - dist[i, 1]
-            else:
-                share, ajx, ajy = 0.5, dist[j, 0] - dist[i, 0], dist[j, 1] - dist[i, 1]
+            else:  # each takes half of what the pair's nominal commands leave to do
+                share = 0.5
+                ajx = nominal[i, 0] + nominal[j, 0] + dist[j, 0] - dist[i, 0]
+                ajy = nominal[i, 1] + nominal[j, 1] + dist[j, 1] - dist[i, 1]
         else:  # the leader (scripted, non-cooperative): the follower takes all of it
             dpx, dpy = pos[i, 0] - leader[i, 0], pos[i, 1] - leader[i, 1]
             dvx, dvy = vel[i, 0] - leader[i, 2], vel[i, 1] - leader[i, 3]
@@ -148,6 +150,7 @@ def separation_filter(idx, N, pos, vel, leader, leader_acc, dist, impaired, achi
     normals = np.empty((k + 1, 2))
     bounds = np.empty(k + 1)
     corr = np.zeros((k + 1, 2))
+    nominal = acc.copy()  # the unfiltered commands: the pairs' shares are taken from them, not from the results
     start = 0
     while start < k:
         e = env[order[start]]
@@ -156,7 +159,9 @@ def separation_filter(idx, N, pos, vel, leader, leader_acc, dist, impaired, achi
             stop += 1
         rows = order[start:stop]
         for i in rows:
-            m = _constraints_one(i, rows, pos, vel, leader, leader_acc, dist, impaired, achieved, g, normals, bounds)
+            m = _constraints_one(
+                i, rows, pos, vel, leader, leader_acc, dist, impaired, achieved, nominal, g, normals, bounds
+            )
             active_out[i] = 0
             if m == 0:
                 continue

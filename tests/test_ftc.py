@@ -339,8 +339,17 @@ def test_fault_kinds_are_recognised_and_compensated(kind, magnitude, expect):
     assert not (r["kind"][r["t"] < 10.0] != 0).any()
 
 
-@pytest.mark.xfail(strict=True, reason=ISSUE_26 + ": produced thrust at the latch, a coasting rotor's latch")
-@pytest.mark.parametrize("kind, produced", [("hard_over", P.max_thrust), ("float", 0.0)])
+@pytest.mark.parametrize(
+    "kind, produced",
+    [
+        ("hard_over", P.max_thrust),
+        pytest.param(
+            "float",
+            0.0,
+            marks=pytest.mark.xfail(strict=True, reason=ISSUE_26 + ": a coasting rotor passes the stuck band"),
+        ),
+    ],
+)
 def test_hard_over_and_float_motors_are_recognised_as_not_responding(kind, produced):
     """A motor at full thrust (hard-over) or at none (float) whatever it is commanded: latched as such within
     0.5 s of the onset, its produced thrust what the allocation works around (neither vehicle is recoverable
@@ -573,7 +582,6 @@ def _detection_run(faults, episodes=8):
     )
 
 
-@pytest.mark.xfail(strict=True, reason=ISSUE_26 + ": a 10 % loss under 20 % mismatch within 1 s in 56 % (85 % wanted)")
 def test_detector_tells_a_10_percent_loss_from_20_percent_model_mismatch():
     from swarm_env import FaultProcess
 
@@ -647,7 +655,7 @@ def test_deprecated_argument_and_attribute_names_warn_and_still_work():
 
     from agents.compensation import compensate as compensate_new
     from agents.diagnosis import LAM_MIN
-    from agents.outer_loop import FormationLoop, slot_tracking
+    from agents.outer_loop import FormationLoop
     from agents.pid import PIDCascade
     from agents.quad_model import rb_rates_one
     from agents.relaxed_hover import design
@@ -684,10 +692,6 @@ def test_deprecated_argument_and_attribute_names_warn_and_still_work():
     with pytest.warns(DeprecationWarning, match="use 'formation_gains'"):
         old = formation_law(*args, gains=fg)
     np.testing.assert_array_equal(old, formation_law(*args, formation_gains=fg))
-    k2 = (np.ones((1, 2)), np.zeros((1, 2)), np.zeros((1, 2)), np.zeros((1, 2)), np.zeros(1), np.zeros(1))
-    with pytest.warns(DeprecationWarning, match="use 'formation_gains'"):
-        old = slot_tracking(*k2, np.array([[-1.0, 1.0]]), 0.2, gains=fg)
-    np.testing.assert_array_equal(old, slot_tracking(*k2, np.array([[-1.0, 1.0]]), 0.2, formation_gains=fg))
     with pytest.warns(DeprecationWarning, match="use 'relaxed_hover_gains'"):
         spins, K = design(P, 0.02, gains=agents.RelaxedHoverGains(spin_step=1.0))
     np.testing.assert_array_equal(K, design(P, 0.02, relaxed_hover_gains=agents.RelaxedHoverGains(spin_step=1.0))[1])

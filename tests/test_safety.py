@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 import agents
+import swarm_env
 from agents.safety import SeparationGains, separation_filter
 from baselines.batched_eval import run_batch
 from swarm_env.dynamics import STATUS_NAMES
@@ -142,19 +143,38 @@ def test_the_leader_takes_no_share():
     assert dp @ acc[0] == pytest.approx(rhs)
 
 
+def test_a_formation_turning_rigidly_is_left_alone():
+    """The large swarm's grid turning in place about the leader at 0.5 rad/s, each follower asking its slot's
+    centripetal acceleration: no pair's distance changes, and no command is touched, however far the pair is from
+    the leader (the pairs share what their nominal commands leave to do, not their whole barrier; sharing the
+    whole one brakes the outer followers of a rigid turn)."""
+    w = 0.5
+    off = swarm_env.make_scenario("large_swarm").formation.desired_offsets(16)
+    r = np.stack([off[:, 0], -off[:, 1]], axis=1)  # leader at the origin heading +x: left is -y
+    vel = w * np.stack([-r[:, 1], r[:, 0]], axis=1)
+    acc = -(w**2) * r
+    leader = np.zeros((16, 4))
+    out, active = _filter(r, vel, acc.copy(), leader=leader, gains=SeparationGains(horizon=5.0))
+    assert active.tolist() == [0] * 16
+    np.testing.assert_array_equal(out, acc)
+
+
 @pytest.mark.parametrize("faults", [None, "default"])
 def test_large_swarm_flies_without_collisions_and_without_the_layer_it_does_not(faults):
+    """Zero collisions with the layer on; without it, the paper's unicycle law (which turns each follower before it
+    moves) crosses paths in the leader's turns."""
     col = STATUS_NAMES.index("collision")
     kw = {} if faults == "default" else {"faults": None}
     safe = run_batch("smo_ftc", "large_swarm", 4, seed=0, **kw)
     assert (safe.status == col).sum() == 0
     if faults is None:
         assert not safe.crashed.any()
-        unsafe = run_batch(
-            lambda v: agents.make("smo_ftc", v, separation_gains=SeparationGains(enabled=False)),
-            "large_swarm",
-            4,
-            seed=0,
-            **kw,
-        )
+
+        def paper(enabled):
+            return lambda v: agents.make(
+                "smo_ftc", v, formation_law="paper", separation_gains=SeparationGains(enabled=enabled)
+            )
+
+        assert (run_batch(paper(True), "large_swarm", 4, seed=0, **kw).status == col).sum() == 0
+        unsafe = run_batch(paper(False), "large_swarm", 4, seed=0, **kw)
         assert (unsafe.status == col).sum() > 0  # the test can fail: the layer is what prevents them
