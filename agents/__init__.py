@@ -16,7 +16,7 @@ from .errors import DesignError
 from .ftc import SMOFTC, FTCCascade, OracleFTC
 from .ismc import ISMCGains
 from .learned import LearnedPolicy, LearnedResidualPolicy, ShippedPolicy, ShippedResidualPolicy, load
-from .outer_loop import FormationGains
+from .outer_loop import FORMATION_LAWS, FormationGains, SlotTrackingGains
 from .pid import PIDCascade, PIDGains, PIDPolicy
 from .quad_observer import ObserverGains
 from .relaxed_hover import RelaxedHoverGains
@@ -74,11 +74,13 @@ def residual_vec_env(scenario="random_faults", *, num_envs: int = 1, base: str =
 __all__ = [
     "DesignError",
     "FTCCascade",
+    "FORMATION_LAWS",
     "FormationGains",
     "ISMCGains",
     "ObserverGains",
     "RelaxedHoverGains",
     "SeparationGains",
+    "SlotTrackingGains",
     "LearnedPolicy",
     "OracleFTC",
     "PIDCascade",

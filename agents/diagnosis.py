@@ -35,7 +35,7 @@ LAM_MIN = 0.2
 DiagnosisConfig = namedtuple(
     "DiagnosisConfig",
     "J lag alpha alpha_r dt thr hold fmin fmax eps_j Mtau beta k_cal0 k_cal1 thr_cal calm_s beta_lo settle gam "
-    "s1_min var_min dead_slope dead_hold react",
+    "s1_min var_min dead_slope dead_hold react ground_h",
 )
 """The diagnosis' fixed arrays and constants (built once per observer from :class:`ObserverGains`):
 ``J`` the nominal inertia, ``lag`` the rotor lag (:class:`agents.quad_model.RotorLag`), ``alpha``/``alpha_r`` the
@@ -47,7 +47,8 @@ alarm level [s], ``fmin``/``fmax`` [N] the least thrust a relative error is take
 the fit's start after an alarm, ``gam`` the fit's forgetting coefficient, ``s1_min`` its least weight, ``var_min``
 [N^2] the least variance of an excited fit, ``dead_slope`` and ``dead_hold`` [s] the non-responding test,
 ``react`` (4,) the motors' reaction torque about z per rate of change of thrust over ``1 / sqrt(F)``,
-``+-J_r / (2 sqrt(k_f))`` (``J_r dw/dt`` with ``w = sqrt(F / k_f)``)."""
+``+-J_r / (2 sqrt(k_f))`` (``J_r dw/dt`` with ``w = sqrt(F / k_f)``), ``ground_h`` [m] the measured height below
+which the vehicle rests on the ground (``ObserverGains.ground_height``)."""
 
 DiagnosisState = namedtuple(
     "DiagnosisState",
@@ -93,12 +94,13 @@ def diagnosis_state(n: int) -> DiagnosisState:
 
 
 @nb.njit(cache=True, nogil=True)
-def diagnose(row0, row1, idx, D, first, Fb, dw, f, st, cfg, out):
+def diagnose(row0, row1, idx, D, first, Fb, dw, f, grounded, st, cfg, out):
     """One diagnosis step of the rows ``row0..row1-1`` (slots ``idx``; rows of ``out``, a :class:`DiagnosisOutput`)
     after the SMO's step (:func:`agents.quad_observer.smo_step`): ``D`` (k, 4) [N] the thrust the controller asked
     of each motor with the commands just applied; per row ``first`` the slot's first step, ``Fb`` (k, 4) [N] the
     nominal rotors' interval-average thrust, ``dw`` (k, 3) the nominal model's angular acceleration over the interval
-    [rad/s^2], ``f`` (k, 4) [N] the reconstructed thrust faults. ``st``: :class:`DiagnosisState`, ``cfg``:
+    [rad/s^2], ``f`` (k, 4) [N] the reconstructed thrust faults, ``grounded`` (k,) the rows resting on the ground
+    (their alarms, latches and their timers hold). ``st``: :class:`DiagnosisState`, ``cfg``:
     :class:`DiagnosisConfig` (plain tuples or named)."""
     st, cfg, out = DiagnosisState(*st), DiagnosisConfig(*cfg), DiagnosisOutput(*out)
     # the bundles' arrays as locals (read once: an attribute read in the loops would count a reference each time)
@@ -210,7 +212,8 @@ def diagnose(row0, row1, idx, D, first, Fb, dw, f, st, cfg, out):
             # (relative thrust x seconds), cleared when the sum is back at 0; capped at 6 hold, so a flagged fault
             # rides through a manoeuvre's raised threshold and an ended one (intermittent) clears within ~1 s
             dev = abs(lam - 1.0)
-            over[k, c] = min(max(over[k, c] + dt * (dev - thr - extra - unc), 0.0), 6.0 * hold)
+            if not grounded[j]:  # on the ground the free-flight model does not hold: the alarm holds
+                over[k, c] = min(max(over[k, c] + dt * (dev - thr - extra - unc), 0.0), 6.0 * hold)
             if over[k, c] >= hold:
                 detected[k, c] = True
             elif over[k, c] <= 0.0:
@@ -275,26 +278,27 @@ def diagnose(row0, row1, idx, D, first, Fb, dw, f, st, cfg, out):
             # let go cannot be told apart, and neither can be compensated)
             high = zc > 1.5 * xc + 0.2 * fmax
             limp = xc > 0.3 * fmax and zc < 0.05 * fmax
-            if detected[k, c] and (still or high or limp):
-                dead_t[k, c] += dt
-            else:
-                dead_t[k, c] = max(dead_t[k, c] - dt, 0.0)
-            if not dead[k, c] and dead_t[k, c] >= dead_hold:
-                dead[k, c] = (
-                    True  # latched; its command is held steady from now on (agents.compensation.compensate_one)
-                )
-                S[k, c, :] = 0.0  # the fit restarts: the produced thrust's spread under that steady command
-            elif dead[k, c] and fitted and S[k, c, 5] / s1 - mz * mz >= var_min and abs(zc - xc) < abs(mz - mx):
-                # under a steady command a stuck motor's thrust stays put and a float or hard-over one's moves away
-                # from it (a dead rotor coasting down on its drag, a hard-over one spinning up at its slew limit);
-                # this one's moved as much as a fit's excitation towards what it is asked (an intermittent fault
-                # switching, a weak motor settling at its command): it responds, the latch is released and its fit
-                # restarts
-                dead[k, c] = False
-                dead_t[k, c] = 0.0
-                shape[k, c] = 0
-                alarm_t[k, c] = 0.0
-                S[k, c, :] = 0.0
+            if not grounded[j]:  # the latch test holds with the alarm on the ground
+                if detected[k, c] and (still or high or limp):
+                    dead_t[k, c] += dt
+                else:
+                    dead_t[k, c] = max(dead_t[k, c] - dt, 0.0)
+                if not dead[k, c] and dead_t[k, c] >= dead_hold:
+                    dead[k, c] = (
+                        True  # latched; its command is held steady from now on (agents.compensation.compensate_one)
+                    )
+                    S[k, c, :] = 0.0  # the fit restarts: the produced thrust's spread under that steady command
+                elif dead[k, c] and fitted and S[k, c, 5] / s1 - mz * mz >= var_min and abs(zc - xc) < abs(mz - mx):
+                    # under a steady command a stuck motor's thrust stays put and a float or hard-over one's moves away
+                    # from it (a dead rotor coasting down on its drag, a hard-over one spinning up at its slew limit);
+                    # this one's moved as much as a fit's excitation towards what it is asked (an intermittent fault
+                    # switching, a weak motor settling at its command): it responds, the latch is released and its fit
+                    # restarts
+                    dead[k, c] = False
+                    dead_t[k, c] = 0.0
+                    shape[k, c] = 0
+                    alarm_t[k, c] = 0.0
+                    S[k, c, :] = 0.0
             # what compensation uses, and the kind reported
             kind = 0
             # an intermittent motor (raised again after a healthy spell): its gate, read each step against the midpoint

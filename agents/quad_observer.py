@@ -38,7 +38,7 @@ import numba as nb
 import numpy as np
 
 from swarm_env._deprecation import moved, renamed_kwargs
-from swarm_env.dynamics import rotation
+from swarm_env.dynamics import ground_factor, rotation
 from swarm_env.errors import ConfigError
 from swarm_env.params import QuadParams
 
@@ -163,6 +163,14 @@ class ObserverGains:
             active spells. Each step its gate is read from the estimate against the midpoint between 1 and that
             level; while it reads active the motor is compensated halfway to the level (``(1 + level) / 2``: the
             reading lags each switch, and a wrong one then costs at most half the fault), otherwise not at all.
+        ground_height: below this measured height [m] the vehicle is taken to rest on the ground (after a landing
+            or a descent the thrust could not stop): the ground carries part of its weight and holds its attitude,
+            which the free-flight model reads as faults on every motor; no alarm is raised or cleared and no motor
+            latched or released meanwhile (a weight-on-ground hold).
+        ground_effect: the nominal rotors lift more near the ground (Cheeseman-Bennett, ``1 / (1 - (R / 4h)^2)``
+            at the measured height ``h``, the nominal rotor radius ``R``): 11 % at 0.1 m, three times the detection
+            threshold, and on every motor alike (False: free-air rotors, which read a low vehicle's healthy motors
+            as over-effective).
 
     Detection (``docs/observer.md``): the relative thrust errors ``r_i = f_hat_i / F_i`` of the four motors are
     split into a common mode (a heavier vehicle or weaker battery scales every thrust alike) and a differential
@@ -192,15 +200,18 @@ class ObserverGains:
     dead_hold_s: float = 0.04
     intermittent_level_s: float = 0.3
     intermittent_calm_s: float = 0.2
+    ground_height: float = 0.05
+    ground_effect: bool = True
 
 
-SMOConfig = namedtuple("SMOConfig", "model lag a a_inj rho delta alpha dt JM")
+SMOConfig = namedtuple("SMOConfig", "model lag a a_inj rho delta alpha dt JM rge")
 """The SMO's fixed arrays and constants (built once per observer): the nominal model
 (:class:`agents.quad_model.NominalModel`) and rotor lag (:class:`agents.quad_model.RotorLag`), the linear
 output-error gain ``a`` [1/s] and its share ``a_inj`` in the equivalent injection (the boundary-layer correction),
 Eq. 39's switching gain ``rho`` and its layer ``delta`` per row of ``y`` (12,), the injection filter's coefficient
-``alpha``, ``dt`` [s], and ``JM`` (3, 4) ``J^-1`` times the mixer's torque rows (a thrust fault's angular
-acceleration)."""
+``alpha``, ``dt`` [s], ``JM`` (3, 4) ``J^-1`` times the mixer's torque rows (a thrust fault's angular
+acceleration), and the rotor radius ``rge`` [m] of the nominal rotors' ground effect (0: none;
+``ObserverGains.ground_effect``)."""
 
 SMOState = namedtuple("SMOState", "started F F_bar y_prev y_hat e v u_eq f_hat phi_hat")
 """Per-slot arrays of the SMO (first axis: the slot), see :func:`smo_state`."""
@@ -257,9 +268,13 @@ def smo_step(row0, row1, idx, Y, U, st, cfg, first, Fb, dw, f):
                 e_prev[k, i] = 0.0
                 v_prev[k, i] = 0.0
                 u_eq[k, i] = 0.0
+        # the nominal rotors' ground effect at the measured height (Cheeseman-Bennett; the rotors taken at the centre's
+        # height): near the ground every rotor lifts more than in free air, which is not a fault
+        ge = ground_factor(-y_prev[k, 2], cfg.rge) if started[k] else 1.0
         for i in range(4):  # the nominal rotor driven by the command (z1)
             F0[i] = F[k, i]
             Fb[j, i], F[k, i] = rotor_step(u[i], F[k, i], lag)
+            Fb[j, i] *= ge
             F_bar[k, i] = Fb[j, i]
         # prediction over the last interval: the known dynamics at the measured state (the reduced-order form),
         # with the motors' mean reaction torque over it
@@ -318,7 +333,10 @@ def _observer_kernel(row0, row1, idx, Y, U, D, smo, smo_cfg, diag, diag_cfg, out
     n = Y.shape[0]  # the SMO's per-row results the diagnosis reads (this call's rows only are written)
     first, Fb, dw, f = np.empty(n, dtype=np.bool_), np.empty((n, 4)), np.empty((n, 3)), np.empty((n, 4))
     smo_step(row0, row1, idx, Y, U, smo, smo_cfg, first, Fb, dw, f)
-    diagnose(row0, row1, idx, D, first, Fb, dw, f, diag, diag_cfg, out)
+    grounded = np.empty(n, dtype=np.bool_)
+    for j in range(row0, row1):
+        grounded[j] = -Y[j, 2] < DiagnosisConfig(*diag_cfg).ground_h  # the measured height, h = -z
+    diagnose(row0, row1, idx, D, first, Fb, dw, f, grounded, diag, diag_cfg, out)
 
 
 class QuadReducedOrderSMO:
@@ -365,6 +383,7 @@ class QuadReducedOrderSMO:
             delta=np.repeat(self.layer, 3),
             alpha=alpha,
             dt=dt,
+            rge=params.rotor_radius if g.ground_effect else 0.0,
             JM=np.linalg.solve(params.inertia_matrix(), params.mixer()[1:]),
         )
         gam = dt / (g.id_window_s + dt)
@@ -394,6 +413,7 @@ class QuadReducedOrderSMO:
             dead_slope=g.dead_slope,
             dead_hold=g.dead_hold_s,
             react=0.5 * model.react,  # J_r dw/dt = J_r dF/dt / (2 sqrt(k_f F))
+            ground_h=g.ground_height,
         )
         self._smo_cfg_args, self._diag_cfg_args = kernel_args(self._smo_cfg), kernel_args(self._diag_cfg)
 

@@ -216,9 +216,10 @@ def _motor_torque(wc, om, q_drag, jr, tup, tdn, tmax, tbrk, live):
 
 
 @nb.njit(inline="always", **_JIT)
-def _ground_factor(h, rge):
+def ground_factor(h, rge):
     """Cheeseman-Bennett factor ``1 / (1 - (R / 4h)^2)`` at rotor height ``h`` (clipped at ``R / 2``, where it is
-    4/3); 1 where ``rge = 0`` (off)."""
+    4/3); 1 where ``rge = 0`` (off). Also what a controller's nominal model may take for its rotors (the law and
+    the rotor radius are known; ``agents.quad_observer``)."""
     hmin = 0.5 * rge + 1e-9
     x = rge / (4.0 * (h if h > hmin else hmin))
     return 1.0 / (1.0 - x * x)
@@ -287,10 +288,10 @@ def rhs(W, so, ko, i, C):
     # ground effect at each rotor's height above the ground, -z - r31 x_k - r32 y_k
     z = W[(so + S_Z) * TILE + i]
     rge = C[C_RGE]
-    ge1 = _ground_factor(-z + r31 * L, rge)
-    ge2 = _ground_factor(-z - r31 * L, rge)
-    ge3 = _ground_factor(-z + r32 * L, rge)
-    ge4 = _ground_factor(-z - r32 * L, rge)
+    ge1 = ground_factor(-z + r31 * L, rge)
+    ge2 = ground_factor(-z - r31 * L, rge)
+    ge3 = ground_factor(-z + r32 * L, rge)
+    ge4 = ground_factor(-z - r32 * L, rge)
     W[_GE * TILE + i] = ge1
     W[(_GE + 1) * TILE + i] = ge2
     W[(_GE + 2) * TILE + i] = ge3

@@ -11,8 +11,9 @@ import pytest
 
 import agents
 import swarm_env
+from agents import FORMATION_LAWS, SlotTrackingGains
 from agents.errors import DesignError
-from agents.outer_loop import FORMATION_LAWS, SlotTrackingGains, slot_tracking_one
+from agents.outer_loop import slot_tracking_one
 from agents.references import extrapolate_one, offset_point_one
 from baselines.batched_eval import run_batch
 from swarm_env.dynamics import STATUS_NAMES

@@ -14,7 +14,7 @@ from agents.compensation import compensate
 from agents.errors import DesignError
 from agents.ismc import IntegralSMC, ISMCGains
 from agents.outer_loop import FormationGains, formation_law
-from agents.quad_observer import QuadReducedOrderSMO, quadrotor_smo_design
+from agents.quad_observer import ObserverGains, QuadReducedOrderSMO, quadrotor_smo_design
 from swarm_env import FaultSpec, Limits, QuadParams, SimConfig, SwarmSim
 from swarm_env.formation import forward_lateral
 from swarm_env.leader import LeaderRoute
@@ -231,7 +231,7 @@ def test_observer_gains_are_the_designs_and_the_switching_term_reaches_and_keeps
     from agents.quad_observer import _linear_model
 
     dt, a = 0.02, 10.0
-    ob = QuadReducedOrderSMO(P, dt)
+    ob = QuadReducedOrderSMO(P, dt, ObserverGains(ground_effect=False))  # free-air rotors: the hover below is exact
     dsg = quadrotor_smo_design(P)
     np.testing.assert_allclose(ob.rho, dsg.rho_blocks)
     _, _, C, D, E = _linear_model(P)
@@ -263,23 +263,30 @@ def test_observer_gains_are_the_designs_and_the_switching_term_reaches_and_keeps
 def test_observer_motor_model_is_the_nominal_rotor_lag():
     """``z1``: the rotor speed lags its command first order (spin-up and spin-down time constants), thrust
     ``k_f w^2``, so ``sqrt(F)`` is first order: after one step from 1 N towards (5, 1, 5, 0.2) N the observer's
-    thrusts and their interval averages match the closed form and a fine quadrature."""
+    thrusts and their interval averages match the closed form and a fine quadrature (free-air rotors); near the
+    ground the interval averages are the Cheeseman-Bennett factor ``1 / (1 - (R / 4h)^2)`` times those."""
     import dataclasses
 
     params = dataclasses.replace(P, spin_down_time_constant=0.12)
     dt = 0.02
-    ob = QuadReducedOrderSMO(params, dt)
-    ob.reset(1)
-    y = np.zeros((1, 12))
-    y[0, 2] = -0.7
-    ob.update([0], y, np.full((1, 4), 1.0))
     u = np.array([[5.0, 1.0, 5.0, 0.2]])
-    ob.update([0], y, u)
+    F_bar = {}
+    for h, ground_effect in ((0.7, False), (0.3, True)):
+        ob = QuadReducedOrderSMO(params, dt, ObserverGains(ground_effect=ground_effect))
+        ob.reset(1)
+        y = np.zeros((1, 12))
+        y[0, 2] = -h
+        ob.update([0], y, np.full((1, 4), 1.0))
+        ob.update([0], y, u)
+        F_bar[ground_effect] = ob.F_bar[0].copy()
     tau = np.where(u[0] > 1.0, params.spin_up_time_constant, params.spin_down_time_constant)
     t = np.linspace(0.0, dt, 20001)
     s = np.sqrt(u[0])[:, None] + (1.0 - np.sqrt(u[0]))[:, None] * np.exp(-t[None, :] / tau[:, None])
     np.testing.assert_allclose(ob.F[0], s[:, -1] ** 2, rtol=1e-12)
-    np.testing.assert_allclose(ob.F_bar[0], np.trapezoid(s**2, t, axis=1) / dt, rtol=1e-8)
+    np.testing.assert_allclose(F_bar[False], np.trapezoid(s**2, t, axis=1) / dt, rtol=1e-8)
+    factor = 1.0 / (1.0 - (params.rotor_radius / (4 * 0.3)) ** 2)
+    assert factor > 1.01
+    np.testing.assert_allclose(F_bar[True], factor * F_bar[False], rtol=1e-12)
     assert ob.F[0, 1] == pytest.approx(1.0)  # held
 
 
