@@ -224,10 +224,14 @@ def _inner_kernel(row0, row1, idx, obs, acc, psi_refs, vw, fault, pinned, st, cf
 
 
 class FTCCascade(Policy):
-    """``agents.make("nominal", env, formation_gains=FormationGains(...), ismc_gains=ISMCGains(...),
-    separation_gains=SeparationGains(...), relaxed_hover_gains=RelaxedHoverGains(...))``: the paper's cascade
-    without fault compensation, with the inter-vehicle separation filter (``agents.safety``) between its outer and
-    inner loops (``SeparationGains(enabled=False)``: the cascade as published). Subclasses add an observer
+    """``agents.make("nominal", env, formation_law="holonomic", slot_tracking_gains=SlotTrackingGains(...),
+    formation_gains=FormationGains(...), ismc_gains=ISMCGains(...), separation_gains=SeparationGains(...),
+    relaxed_hover_gains=RelaxedHoverGains(...))``: the paper's cascade without fault compensation, with the
+    inter-vehicle separation filter (``agents.safety``) between its outer and inner loops
+    (``SeparationGains(enabled=False)``: the cascade as published). ``formation_law`` (``agents.FORMATION_LAWS``):
+    ``"holonomic"`` slot tracking (the default, ``slot_tracking_gains``) or the paper's unicycle law Eq. 22-24
+    (``"paper"``, ``formation_gains``); ``last["v_star"]``, ``last["w_star"]`` are the paper law's ``(V*, w*)``,
+    under the holonomic law the leader's speed and turn rate (the yaw-rate feed-forward). Subclasses add an observer
     (``smo_ftc``, ``observer_gains=ObserverGains(...)``) or the true fault (``oracle_ftc``), and with it relaxed
     hover around a motor that does not respond (the nominal cascade never knows of one). ``separation=`` and
     ``relaxed_hover=`` are the deprecated names of ``separation_gains=`` and ``relaxed_hover_gains=``."""

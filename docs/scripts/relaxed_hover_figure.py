@@ -5,8 +5,10 @@ Reproduces: docs/figures/relaxed_hover.png (docs/observer.md, "Formation safety"
     python docs/scripts/relaxed_hover_figure.py [--seed 0] [--out docs/figures/relaxed_hover.png]
 
 ``uav_0``'s rear motor goes hard-over (full thrust) at 10 s during the ``random_faults`` loops (noise, turbulence,
-parameter uncertainty); ``smo_ftc`` flies it with relaxed hover on and off. Panels: yaw rate, tilt, height error
-and formation error of ``uav_0`` against time, the onset and the latch marked.
+parameter uncertainty); ``smo_ftc`` flies it with relaxed hover on and off, and ``oracle_ftc`` (the true fault from
+the onset: relaxed hover with no detection latency) with it on. Panels: yaw rate, tilt, height error and formation
+error of ``uav_0`` against time, the onset and ``smo_ftc``'s latch marked; a vehicle lost is marked where its line
+ends.
 """
 
 from __future__ import annotations
@@ -28,11 +30,11 @@ from swarm_env import FaultSpec  # noqa: E402
 ONSET = 10.0
 
 
-def fly(enabled: bool, seed: int):
+def fly(policy: str, enabled: bool, seed: int):
     env = swarm_env.parallel_env(
         "random_faults", faults=(FaultSpec(0, "rear", "hard_over", ONSET),), episode_seconds=20.0
     )
-    pol = agents.make("smo_ftc", env, relaxed_hover_gains=RelaxedHoverGains(enabled=enabled))
+    pol = agents.make(policy, env, relaxed_hover_gains=RelaxedHoverGains(enabled=enabled))
     obs, infos = env.reset(seed=seed)
     pol.reset(seed=seed)
     rows = []
@@ -61,19 +63,23 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", default="docs/figures/relaxed_hover.png")
     args = ap.parse_args()
-    runs = {"relaxed hover": fly(True, args.seed), "relaxed hover off": fly(False, args.seed)}
+    runs = {
+        "smo_ftc, relaxed hover": fly("smo_ftc", True, args.seed),
+        "smo_ftc, relaxed hover off": fly("smo_ftc", False, args.seed),
+        "oracle_ftc, relaxed hover": fly("oracle_ftc", True, args.seed),
+    }
     fig, axes = plt.subplots(4, 1, figsize=(7.5, 8.5), sharex=True)
     labels = ("yaw rate r [rad/s]", "tilt [deg]", "height error [cm]", "formation error [m]")
-    for name, r in runs.items():
+    for (name, r), color in zip(runs.items(), ("tab:blue", "tab:orange", "tab:green"), strict=True):
         t = r[:, 0]
         for ax, col in zip(axes, range(1, 5), strict=True):
-            ax.plot(t, r[:, col], label=name, lw=1.2)
+            ax.plot(t, r[:, col], label=name, lw=1.2, color=color)
         if r[-1, 0] < 19.9:
             for ax in axes:
-                ax.axvline(r[-1, 0], color="tab:orange", ls=":", lw=1)
-            axes[0].annotate("lost", (r[-1, 0], 0.0), textcoords="offset points", xytext=(3, 5), color="tab:orange")
+                ax.axvline(r[-1, 0], color=color, ls=":", lw=1)
+            axes[0].annotate("lost", (r[-1, 0], 0.0), textcoords="offset points", xytext=(3, 5), color=color)
         latched = r[r[:, 5] >= 0, 0]
-        if latched.size and name == "relaxed hover":
+        if latched.size and name == "smo_ftc, relaxed hover":
             for ax in axes:
                 ax.axvline(latched[0], color="tab:blue", ls=":", lw=1)
     for ax, label in zip(axes, labels, strict=True):
@@ -81,9 +87,9 @@ def main() -> None:
         ax.set_ylabel(label)
         ax.grid(alpha=0.3)
     axes[0].legend(loc="upper left", fontsize=8)
-    axes[-1].set_xlabel("time [s] (dashed: hard-over onset; dotted blue: latched, relaxed hover on)")
+    axes[-1].set_xlabel("time [s] (dashed: hard-over onset; dotted blue: smo_ftc latched it)")
     axes[-1].set_xlim(ONSET - 2.0, 20.0)
-    fig.suptitle(f"uav_0, rear motor hard-over at {ONSET:g} s (random_faults, seed {args.seed}): smo_ftc")
+    fig.suptitle(f"uav_0, rear motor hard-over at {ONSET:g} s (random_faults, seed {args.seed})")
     fig.tight_layout()
     fig.savefig(args.out, dpi=110)
     print(f"wrote {args.out}")
