@@ -38,6 +38,7 @@ import numba as nb
 import numpy as np
 
 from swarm_env._deprecation import moved, renamed_kwargs
+from swarm_env._validate import check_bool, check_real
 from swarm_env.dynamics import ground_factor, rotation
 from swarm_env.errors import ConfigError
 from swarm_env.params import QuadParams
@@ -202,6 +203,13 @@ class ObserverGains:
     intermittent_calm_s: float = 0.2
     ground_height: float = 0.05
     ground_effect: bool = True
+
+    def __post_init__(self) -> None:
+        h = check_real(
+            "ObserverGains", "ground_height", self.ground_height, 0.0, 10.0, unit="m", hint="0 turns the hold off"
+        )
+        object.__setattr__(self, "ground_height", h)
+        object.__setattr__(self, "ground_effect", check_bool("ObserverGains", "ground_effect", self.ground_effect))
 
 
 SMOConfig = namedtuple("SMOConfig", "model lag a a_inj rho delta alpha dt JM rge")

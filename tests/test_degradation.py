@@ -53,3 +53,11 @@ def test_healthy_motors_of_a_vehicle_sinking_into_ground_effect_are_not_flagged(
         healthy[: int(11.0 / r.dt)] = False  # from 1 s after the onset
         flagged.append((s["detected"] & healthy).sum() / healthy.sum())
     assert flagged[0] < 0.01 and flagged[1] > 0.05, flagged
+
+
+def test_the_ground_settings_are_checked():
+    with pytest.raises(swarm_env.ConfigError, match="ObserverGains.ground_height"):
+        agents.ObserverGains(ground_height=-0.1)
+    with pytest.raises(swarm_env.ConfigError, match="ObserverGains.ground_effect"):
+        agents.ObserverGains(ground_effect="yes")
+    assert agents.ObserverGains(ground_height=0).ground_height == 0.0
