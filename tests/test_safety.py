@@ -161,20 +161,20 @@ def test_a_formation_turning_rigidly_is_left_alone():
 
 @pytest.mark.parametrize("faults", [None, "default"])
 def test_large_swarm_flies_without_collisions_and_without_the_layer_it_does_not(faults):
-    """Zero collisions with the layer on; without it, the paper's unicycle law (which turns each follower before it
-    moves) crosses paths in the leader's turns."""
+    """Zero collisions with the layer on (the default, holonomic law); the paper's unicycle law, which turns each
+    follower before it moves it, crosses paths in the leader's turns without the layer. (With the layer the paper's
+    law still lets a pair collide now and then: docs/observer.md, "The reference's envelope".)"""
     col = STATUS_NAMES.index("collision")
     kw = {} if faults == "default" else {"faults": None}
     safe = run_batch("smo_ftc", "large_swarm", 4, seed=0, **kw)
     assert (safe.status == col).sum() == 0
     if faults is None:
         assert not safe.crashed.any()
-
-        def paper(enabled):
-            return lambda v: agents.make(
-                "smo_ftc", v, formation_law="paper", separation_gains=SeparationGains(enabled=enabled)
-            )
-
-        assert (run_batch(paper(True), "large_swarm", 4, seed=0, **kw).status == col).sum() == 0
-        unsafe = run_batch(paper(False), "large_swarm", 4, seed=0, **kw)
-        assert (unsafe.status == col).sum() > 0  # the test can fail: the layer is what prevents them
+        unsafe = run_batch(
+            lambda v: agents.make("smo_ftc", v, formation_law="paper", separation_gains=SeparationGains(enabled=False)),
+            "large_swarm",
+            4,
+            seed=0,
+            **kw,
+        )
+        assert (unsafe.status == col).sum() > 0  # the test can fail: paths cross without the layer
