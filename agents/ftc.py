@@ -268,7 +268,7 @@ class FTCCascade(Policy):
     def _reset_state(self) -> None:
         n = self.num_slots
         p = self.params
-        self.outer = FormationLoop(self.d, self.dt, self._fg, self.formation_law, self.slot_tracking_gains)
+        self.outer = FormationLoop(self.d, self.dt, self._fg, self.slot_tracking_gains)
         self.outer.reset(n)
         self.ismc = IntegralSMC(p, self.dt, self._ig)
         self.ismc.reset(n)

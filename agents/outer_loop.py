@@ -35,7 +35,7 @@ import numba as nb
 import numpy as np
 
 from swarm_env._deprecation import renamed_kwargs
-from swarm_env._validate import check_choice, check_real
+from swarm_env._validate import check_real
 
 from .errors import DesignError
 from .references import extrapolate_one, offset_point_one
@@ -295,8 +295,8 @@ def formation_step_one(
 
 class FormationLoop:
     """Per-agent state of the outer loop: the formation integrators (of ``(e_f, e_l)`` for the paper's law, of the
-    ground-frame position error for holonomic tracking) and the heading references; ``law`` one of
-    :data:`FORMATION_LAWS`."""
+    ground-frame position error for holonomic tracking), the heading references, and the gains of both laws and of
+    relaxed hover's slot tracking packed for the kernels (the law flown is the cascade's ``formation_law``)."""
 
     slot_state = ("integral", "psi_ref", "initialized")
 
@@ -306,13 +306,11 @@ class FormationLoop:
         d: float,
         dt: float,
         formation_gains: FormationGains | None = None,
-        law: str = "holonomic",
         slot_tracking_gains: SlotTrackingGains | None = None,
     ) -> None:
         eq20_inverse(0.0, 0.0, d)  # validates d
         self.d = d
         self.dt = dt
-        self.law = check_choice("FormationLoop", "law", law, FORMATION_LAWS, noun="formation laws")
         self.gains = formation_gains or FormationGains()
         self.vector = self.gains.vector()
         self.slot_gains = slot_tracking_gains or SlotTrackingGains()
@@ -323,31 +321,3 @@ class FormationLoop:
         self.integral = np.zeros((n, 2))
         self.psi_ref = np.zeros(n)
         self.initialized = np.zeros(n, dtype=np.bool_)
-
-
-def slot_tracking(pos, vel, psi, msg, slot, d: float, gains: SlotVector, dt: float = 0.02, integral=None):
-    """Array form of :func:`slot_tracking_one`: accelerations (k, 2) [m/s^2] and the leader's headings (k,) for
-    positions and velocities (k, 2), headings (k,), leader messages (k, 6) (``x, y, psi, speed, turn rate, age``)
-    and slots (k, 2) ``(f, l)`` [m]; ``gains`` a :class:`SlotVector` (``SlotTrackingGains().vector()``,
-    :func:`hover_tracking`); ``integral`` (k, 2) is updated in place (zeros if None)."""
-    k = len(pos)
-    integral = np.zeros((k, 2)) if integral is None else integral
-    acc, heading = np.empty((k, 2)), np.empty(k)
-    for j in range(k):
-        ax, ay, heading[j] = slot_tracking_one(
-            j,
-            pos[j, 0],
-            pos[j, 1],
-            vel[j, 0],
-            vel[j, 1],
-            psi[j],
-            msg[j],
-            slot[j, 0],
-            slot[j, 1],
-            d,
-            dt,
-            integral,
-            tuple(gains),
-        )
-        acc[j] = ax, ay
-    return acc, heading

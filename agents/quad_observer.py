@@ -342,8 +342,9 @@ def _observer_kernel(row0, row1, idx, Y, U, D, smo, smo_cfg, diag, diag_cfg, out
     first, Fb, dw, f = np.empty(n, dtype=np.bool_), np.empty((n, 4)), np.empty((n, 3)), np.empty((n, 4))
     smo_step(row0, row1, idx, Y, U, smo, smo_cfg, first, Fb, dw, f)
     grounded = np.empty(n, dtype=np.bool_)
+    ground_h = DiagnosisConfig(*diag_cfg).ground_h
     for j in range(row0, row1):
-        grounded[j] = -Y[j, 2] < DiagnosisConfig(*diag_cfg).ground_h  # the measured height, h = -z
+        grounded[j] = -Y[j, 2] < ground_h  # the measured height, h = -z
     diagnose(row0, row1, idx, D, first, Fb, dw, f, grounded, diag, diag_cfg, out)
 
 

@@ -61,14 +61,6 @@ def _slot_reference_rows(msg, offsets, d, pos, vel, yaw, rate):
         yaw[j], rate[j] = psi, m[8]
 
 
-def extrapolate_leader(msg):
-    """Leader ``(x, y, z, psi, speed, omega)`` now, from a message (..., 10) (``swarm_env.MESSAGE_NAMES``)."""
-    msg = np.asarray(msg, dtype=float)
-    flat = msg.reshape(-1, 10)
-    out = np.array([extrapolate_one(m[0], m[1], m[6], m[7], m[8], m[9]) for m in flat]).reshape(*msg.shape[:-1], 3)
-    return out[..., 0], out[..., 1], msg[..., 2], out[..., 2], msg[..., 7], msg[..., 8]
-
-
 def slot_reference(msg, offsets, d: float):
     """Position, velocity, yaw and yaw-rate references of each follower's formation slot.
 
