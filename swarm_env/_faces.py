@@ -14,10 +14,12 @@ import numpy as np
 
 from .core import LEADER_NAMES
 from .errors import ActionError, ArgumentError, ConfigError, NotResetError
+from .ground import WHEEL_NAMES
 from .params import MOTOR_NAMES, STATE_INDEX
 from .scenarios import ScenarioConfig
 
 _MOTORS = f"motor commands ({', '.join(MOTOR_NAMES)}) in [-1, 1]"
+_WHEELS = f"wheel speed commands ({', '.join(WHEEL_NAMES)}) in [-1, 1]"
 XY = slice(STATE_INDEX["x"], STATE_INDEX["y"] + 1)
 """Ground-plane position ``(x, y)`` in a state vector (``STATE_NAMES``) and in ``LEADER_NAMES``."""
 assert LEADER_NAMES[XY] == ("x", "y")
@@ -50,10 +52,11 @@ def action_array(action, shape: tuple[int, ...], label: str) -> np.ndarray:
     """``action`` as a real-number array of ``shape``; another dtype or shape raises :class:`ActionError` naming
     ``label`` (e.g. ``"action of 'uav_0'"``). Finiteness is checked by :func:`check_finite`."""
     a = np.asarray(action)
+    what = _WHEELS if shape == (len(WHEEL_NAMES),) else _MOTORS
     if a.dtype.kind not in "fiu":
-        raise ActionError(f"{label} has dtype {a.dtype}; expected a real number array of shape {shape} ({_MOTORS})")
+        raise ActionError(f"{label} has dtype {a.dtype}; expected a real number array of shape {shape} ({what})")
     if a.shape != shape:
-        raise ActionError(f"{label} has shape {a.shape}; expected {shape}: {_MOTORS}")
+        raise ActionError(f"{label} has shape {a.shape}; expected {shape}: {what}")
     return a
 
 
@@ -67,7 +70,8 @@ def check_finite(rows: np.ndarray, label: Callable[[int], str], used: np.ndarray
         bad &= used
     if bad.any():
         k = int(np.flatnonzero(bad)[0])
-        raise ActionError(f"{label(k)} contains a non-finite value {rows[k].tolist()}; pass finite {_MOTORS}")
+        what = _WHEELS if rows.shape[1] == len(WHEEL_NAMES) else _MOTORS
+        raise ActionError(f"{label(k)} contains a non-finite value {rows[k].tolist()}; pass finite {what}")
 
 
 # ----------------------------------------------------------------------------- spaces
@@ -76,9 +80,9 @@ def observation_box(dim: int) -> gymnasium.spaces.Box:
     return gymnasium.spaces.Box(-np.inf, np.inf, (dim,), np.float32)
 
 
-def action_box() -> gymnasium.spaces.Box:
-    """One agent's action space: four normalised motor commands in [-1, 1]."""
-    return gymnasium.spaces.Box(-1.0, 1.0, (len(MOTOR_NAMES),), np.float32)
+def action_box(dim: int = len(MOTOR_NAMES)) -> gymnasium.spaces.Box:
+    """One agent's action space: four normalised motor commands in [-1, 1] (a ground robot: its two wheels')."""
+    return gymnasium.spaces.Box(-1.0, 1.0, (dim,), np.float32)
 
 
 # ----------------------------------------------------------------------------- residual mode

@@ -34,6 +34,7 @@ from .disturbances import ParamUncertainty, SensorNoise, Turbulence
 from .errors import ConfigError, UnknownConfigKeyError, unknown_keys_message
 from .faults import FaultProcess, FaultSpec, normalize_faults
 from .formation import Formation
+from .ground import FOLLOWER_TYPES, WHEEL_FAULT_KINDS, WHEEL_NAMES, QbotParams
 from .leader import LeaderRoute
 from .params import QuadParams
 
@@ -142,6 +143,10 @@ class SimConfig:
         battery: a :class:`~swarm_env.battery.Battery` whose voltage sag scales the available rotor speed,
             or ``None`` (an ideal supply).
         ground_friction: Coulomb friction coefficient of a vehicle on the ground, in [0, 5].
+        followers: the type of each follower, a tuple of ``num_followers`` names from
+            :data:`~swarm_env.ground.FOLLOWER_TYPES` (``"qball"``: the quadrotor, ``"qbot"``: the Qbot 2 ground
+            robot of :mod:`swarm_env.ground`), or ``None``: every follower a quadrotor.
+        qbot: the ground robot's parameters (:class:`~swarm_env.ground.QbotParams`).
 
     Every field is validated here (:class:`~swarm_env.errors.ConfigError` naming the field, the value
     and the valid range), including the start of the episode: every follower's start position
@@ -169,10 +174,13 @@ class SimConfig:
     downwash: bool = True
     battery: Battery | None = None
     ground_friction: float = 0.5
+    followers: tuple[str, ...] | None = None
+    qbot: QbotParams = field(default_factory=QbotParams)
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
         owner = type(self).__name__
+        set_(self, "qbot", build(QbotParams, self.qbot, owner, "qbot"))
         for name in ("aerodynamics", "ground_effect", "downwash"):
             set_(self, name, check_bool(owner, name, getattr(self, name)))
         set_(self, "battery", _coerce(self.battery, Battery, owner, "battery"))
@@ -187,6 +195,7 @@ class SimConfig:
         set_(self, "faults", normalize_faults(self.faults))
         n = check_int(owner, "num_followers", self.num_followers, 1, MAX_FOLLOWERS)
         set_(self, "num_followers", n)
+        set_(self, "followers", _check_followers(owner, self.followers, n))
         set_(self, "physics_hz", check_real(owner, "physics_hz", self.physics_hz, 1.0, 1e5, unit="Hz"))
         set_(self, "control_hz", check_real(owner, "control_hz", self.control_hz, 1.0, 1e4, unit="Hz"))
         ratio = self.physics_hz / self.control_hz
@@ -245,11 +254,18 @@ class SimConfig:
     def _check_faults(self, owner: str, n: int) -> None:
         fmax = self.vehicle.max_thrust
         if isinstance(self.faults, tuple):
+            types = self.follower_types
             for spec in self.faults:
                 if spec.vehicle >= n:
                     raise ConfigError(
                         f"{owner}.faults: fault schedule names vehicle {spec.vehicle} but there are only {n} followers "
-                        f"(uav_0..uav_{n - 1}); fix FaultSpec.vehicle or num_followers"
+                        f"(0..{n - 1}); fix FaultSpec.vehicle or num_followers"
+                    )
+                if types[spec.vehicle] == "qbot" and (spec.motor > 1 or spec.kind not in WHEEL_FAULT_KINDS):
+                    raise ConfigError(
+                        f"{owner}.faults: follower {spec.vehicle} is a ground robot (followers[{spec.vehicle}] = "
+                        f"'qbot'); its faults act on its wheels: FaultSpec.motor 0 or 1 ({WHEEL_NAMES}) and a kind "
+                        f"in {WHEEL_FAULT_KINDS}, got motor {spec.motor}, kind {spec.kind!r}"
                     )
                 if spec.kind == "bias" and abs(spec.magnitude) > fmax:
                     raise ConfigError(
@@ -337,6 +353,16 @@ class SimConfig:
             )
 
     @property
+    def follower_types(self) -> tuple[str, ...]:
+        """The type of each follower (``followers``, or ``"qball"`` for every follower when it is None)."""
+        return self.followers if self.followers is not None else ("qball",) * self.num_followers
+
+    @property
+    def ground_followers(self) -> np.ndarray:
+        """(N,) bool: which followers are ground robots."""
+        return np.array([t == "qbot" for t in self.follower_types], dtype=bool)
+
+    @property
     def substeps(self) -> int:
         return int(round(self.physics_hz / self.control_hz))
 
@@ -346,6 +372,31 @@ class SimConfig:
 
     def replace(self, **changes) -> SimConfig:
         return replace_checked(self, changes)
+
+
+def _check_followers(owner: str, followers, n: int) -> tuple[str, ...] | None:
+    """``SimConfig.followers`` validated: None, or one type name of FOLLOWER_TYPES per follower."""
+    if followers is None:
+        return None
+    if isinstance(followers, str) or not hasattr(followers, "__len__"):
+        raise ConfigError(
+            f"{owner}.followers must be None or a tuple of {n} follower types from {FOLLOWER_TYPES}, got "
+            f"{followers!r}; e.g. followers=('qball', 'qbot')"
+        )
+    types = tuple(followers)
+    bad = [(i, t) for i, t in enumerate(types) if t not in FOLLOWER_TYPES]
+    if bad:
+        i, t = bad[0]
+        raise ConfigError(
+            f"{owner}.followers[{i}] = {t!r} is not a follower type; use one of {FOLLOWER_TYPES} ('qball': the "
+            f"quadrotor, 'qbot': the Qbot 2 ground robot)"
+        )
+    if len(types) != n:
+        raise ConfigError(
+            f"{owner}.followers has {len(types)} entries for num_followers = {n}; give one type per follower, or "
+            f"set num_followers = {len(types)}"
+        )
+    return types
 
 
 def _xy(p) -> str:

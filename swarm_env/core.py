@@ -52,6 +52,7 @@ from .fault_arrays import (
 )
 from .faults import FLOAT, INTERMITTENT, FaultProcess
 from .formation import forward_lateral_one
+from .ground import ground_physics
 from .leader import leader_eval
 from .params import (
     ROTOR_SPEEDS,
@@ -119,7 +120,7 @@ _Z_PER_VEHICLE = _TURB_W + 6
 # ---------------------------------------------------------------------------------------------- kernel bundles
 class _Batch(NamedTuple):
     """What every per-step kernel reads: each env's step count, the control rate, followers per env and the
-    flat (B = E N) vehicle arrays."""
+    flat (B = E N) vehicle arrays (``ground``: the ground robots, :mod:`swarm_env.ground`)."""
 
     steps: np.ndarray
     control_hz: float
@@ -127,6 +128,7 @@ class _Batch(NamedTuple):
     state: np.ndarray
     alive: np.ndarray
     status: np.ndarray
+    ground: np.ndarray
 
 
 class _StepDraws(NamedTuple):
@@ -389,11 +391,11 @@ def _set_speed_factors(vfac, b, voltage, bparams):
 
 # ---------------------------------------------------------------------------------------------- episode resets
 class _Start(NamedTuple):
-    """What every reset env starts from: the initial state (N, STATE_DIM), hover commands and thrusts [N], the
-    nominal parameters, the mean wind [m/s]."""
+    """What every reset env starts from: the initial state (N, STATE_DIM), each follower's initial command and
+    thrusts (N, 4) (hover [N]; a ground robot's wheels at rest), the nominal parameters, the mean wind [m/s]."""
 
     state: np.ndarray
-    hover: float
+    command: np.ndarray
     nominal: np.ndarray
     wind_mean: np.ndarray
 
@@ -402,20 +404,20 @@ class _Start(NamedTuple):
 def _reset_common(ids, N, start, v, steps, stamp, gyro_bias, accel_bias):
     """Every reset env ``ids`` starts from ``start``: alive, status ok, no leader packet (``stamp``), step 0, full
     battery speed factors, no IMU biases, no downwash (``v``: the :class:`~swarm_env.dynamics.VehicleArrays`)."""
-    init, hover, nominal, wind_mean = start
-    state, cmd, vparams, wind, rotor_wind, _, _, alive, status, vfac, thrust, _ = v
+    init, command, nominal, wind_mean = start
+    state, cmd, vparams, wind, rotor_wind, _, _, alive, status, vfac, thrust, _, _ = v
     for e in ids:
         steps[e] = 0
         for n in range(N):
             b = e * N + n
             state[b, :] = init[n]
-            cmd[b, :] = hover
+            cmd[b, :] = command[n]
             alive[b] = True
             status[b] = 0
             stamp[b] = 0.0
             vparams[b, :] = nominal
             wind[b, :] = wind_mean
-            thrust[b, :] = hover
+            thrust[b, :] = command[n]
             rotor_wind[b, :] = 0.0
             vfac[b, :] = 1.0
             gyro_bias[b, :] = 0.0
@@ -518,8 +520,8 @@ def _move_leader(lo, hi, mask, batch, path, leader):
 def _check_limits(lo, hi, mask, batch, limits):
     """A live vehicle tilted beyond the tilt limit (the angle between its z axis and the vertical, ``cos(tilt) =
     R33 = 1 - 2 (q_x^2 + q_y^2)``), turning faster than the rate limit (loss of control) or out of the arena
-    crashes."""
-    N, state, alive, status = batch.N, batch.state, batch.alive, batch.status
+    crashes; a ground robot (level, its turn rate limited by its base) only by leaving the arena."""
+    N, state, alive, status, ground = batch.N, batch.state, batch.alive, batch.status, batch.ground
     cos_tilt, rate_max, arena, ceiling = limits.cos_tilt, limits.rate_max, limits.arena, limits.ceiling
     for e in range(lo, hi):
         if not mask[e]:
@@ -529,7 +531,11 @@ def _check_limits(lo, hi, mask, batch, limits):
             s = state[b]
             if not alive[b]:
                 continue
-            if 1.0 - 2.0 * (s[S_QX] * s[S_QX] + s[S_QY] * s[S_QY]) < cos_tilt:
+            if ground[b]:
+                if abs(s[S_X]) > arena or abs(s[S_Y]) > arena:
+                    alive[b] = False
+                    status[b] = STATUS_ARENA
+            elif 1.0 - 2.0 * (s[S_QX] * s[S_QX] + s[S_QY] * s[S_QY]) < cos_tilt:
                 alive[b] = False
                 status[b] = STATUS_TILT
             elif abs(s[S_P]) > rate_max or abs(s[S_P + 1]) > rate_max or abs(s[S_R]) > rate_max:
@@ -542,9 +548,10 @@ def _check_limits(lo, hi, mask, batch, limits):
 
 @nb.njit
 def _check_collisions(lo, hi, mask, batch, lz, dcol, leader):
-    """Collisions of live followers among themselves and with the leader (at height ``-lz``): marked first, then
-    ended together, env by env."""
-    N, state, alive, status = batch.N, batch.state, batch.alive, batch.status
+    """Collisions of live followers among themselves and with the leader (at height ``-lz``; a ground robot meets
+    the leader in the plane: the leader drives on the ground like the paper's Qbot2-L): marked first, then ended
+    together, env by env."""
+    N, state, alive, status, ground = batch.N, batch.state, batch.alive, batch.status, batch.ground
     for e in range(lo, hi):
         if not mask[e]:
             continue
@@ -554,7 +561,8 @@ def _check_collisions(lo, hi, mask, batch, lz, dcol, leader):
             if not alive[b]:
                 continue
             sb = state[b]
-            if (sb[S_X] - lx) ** 2 + (sb[S_Y] - ly) ** 2 + (sb[S_Z] - lz) ** 2 < dcol * dcol:
+            dz = 0.0 if ground[b] else sb[S_Z] - lz
+            if (sb[S_X] - lx) ** 2 + (sb[S_Y] - ly) ** 2 + dz**2 < dcol * dcol:
                 status[b] = STATUS_COLLISION
             for m in range(n + 1, N):
                 c = e * N + m
@@ -598,8 +606,9 @@ def _receive_packets(lo, hi, mask, batch, path, links, draws, leader, messages):
 
 @nb.njit
 def _formation_errors(lo, hi, mask, batch, lh, links, leader, ferr, fl):
-    """True forward/lateral positions and formation errors, Eq. 19 against the true leader."""
-    N, state = batch.N, batch.state
+    """True forward/lateral positions and formation errors, Eq. 19 against the true leader (a ground robot's
+    height error is 0: its formation is the plane's)."""
+    N, state, ground = batch.N, batch.state, batch.ground
     offsets, d = links.offsets, links.d
     for e in range(lo, hi):
         if not mask[e]:
@@ -614,7 +623,7 @@ def _formation_errors(lo, hi, mask, batch, lh, links, leader, ferr, fl):
             fl[b, 1] = l
             ferr[b, 0] = f - offsets[n, 0]
             ferr[b, 1] = l - offsets[n, 1]
-            ferr[b, 2] = -s[S_Z] - lh
+            ferr[b, 2] = 0.0 if ground[b] else -s[S_Z] - lh
 
 
 @nb.njit
@@ -792,6 +801,7 @@ def _vehicle_arrays(mocap_latency: int) -> dict[str, tuple[tuple[int, ...], type
         "_mocap": ((_MOCAP_DIM,), np.float64, 0.0),  # last motion-capture sample received (noisy)
         "_mocap_age": ((), np.float64, 0.0),  # its age [s]
         "_env_of": ((), np.int64, 0),
+        "_ground": ((), np.bool_, False),  # a ground robot (SimConfig.followers)
     }
 
 
@@ -996,6 +1006,15 @@ class SwarmSim:
                 setattr(self, name, np.full((count, *shape), value, dtype=dtype))
         self._vparams[:] = self.params.as_vector()
         self._env_of[:] = np.repeat(np.arange(E, dtype=np.int64), N)
+        self._ground[:] = np.tile(self.config.ground_followers, E)
+        self._ground_rows = np.flatnonzero(self._ground)
+        # commands are clipped per entry: thrusts [N] in [0, F_max]; a ground robot's wheel speeds [rad/s] within
+        # its wheel limit in entries 0-1, nothing in 2-3
+        self._cmd_lo = np.zeros((B, 4))
+        self._cmd_hi = np.full((B, 4), self.params.max_thrust)
+        wmax = self.config.qbot.max_wheel_speed
+        self._cmd_lo[self._ground_rows] = (-wmax, -wmax, 0.0, 0.0)
+        self._cmd_hi[self._ground_rows] = (wmax, wmax, 0.0, 0.0)
         self._faults = FaultArrays.empty(E, N)
         self._fault_specs: list[tuple] = [() for _ in range(E)]
         self._streams = RandomStreams(E, self._normal_width, self._uniform_width)
@@ -1015,9 +1034,14 @@ class SwarmSim:
         init[:, S_Z] = -sched.height
         init[:, S_QW : S_QZ + 1] = quaternion_from_euler(0.0, 0.0, psi0)
         init[:, ROTOR_SPEEDS] = p.hover_rotor_speed
+        command = np.full((N, 4), p.hover_thrust)
+        self._start_ground = ground = config.ground_followers
+        init[ground, S_Z] = 0.0  # a ground robot stands on the ground, wheels at rest
+        init[ground, S_ROTOR : S_ROTOR + 4] = 0.0
+        command[ground] = 0.0
         self._initial_state = init
         self._nominal_vector = p.as_vector()
-        self._start = _Start(init, p.hover_thrust, self._nominal_vector, self._wind_mean)
+        self._start = _Start(init, command, self._nominal_vector, self._wind_mean)
         self._fault_template = {}
         if not isinstance(config.faults, FaultProcess):
             tmpl = FaultArrays.empty(1, N)
@@ -1077,7 +1101,9 @@ class SwarmSim:
     def _build_bundles(self) -> _Bundles:
         """The kernels' argument bundles: the same arrays every step, packed once."""
         cfg, st, tb, f = self.config, self._streams, self.config.turbulence, self._fflat
-        batch = _Batch(self._steps, cfg.control_hz, self.num_followers, self._state, self._alive, self._status)
+        batch = _Batch(
+            self._steps, cfg.control_hz, self.num_followers, self._state, self._alive, self._status, self._ground
+        )
         return _Bundles(
             batch=batch,
             vehicles=dynamics.VehicleArrays(
@@ -1093,6 +1119,7 @@ class SwarmSim:
                 self._vfac,
                 self._thrust,
                 self._specific_force,
+                self._ground,
             ),
             draws=_StepDraws(st.normals, st.uniforms, st.pos),
             turbulence=_Turbulence(
@@ -1238,7 +1265,7 @@ class SwarmSim:
         if cfg.param_uncertainty is not None:
             self._vparams.reshape(E, N, -1)[ids] = cfg.param_uncertainty.sample(self._nominal_vector, u[..., _U_PARAMS])
         if isinstance(cfg.faults, FaultProcess):
-            draw = draw_faults(cfg.faults, u[..., _U_FAULTS])
+            draw = draw_faults(cfg.faults, u[..., _U_FAULTS], self._start_ground)
             self._call(write_drawn_faults, draw, self.control_dt, self.params.max_thrust, ids, self._faults)
             # FaultSpec objects are built when asked for (fault_specs), not on every reset
             for k, e in enumerate(ids.tolist()):
@@ -1278,7 +1305,10 @@ class SwarmSim:
         if not self._seeded.all():
             raise NotResetError("SwarmSim.step called before reset(); call sim.reset(seed=...) first")
         cmd = self._checked_command(thrust_cmd)
-        np.clip(cmd.reshape(self._B, 4), 0.0, self.params.max_thrust, out=self._cmd)
+        if self._ground_rows.size:
+            np.clip(cmd.reshape(self._B, 4), self._cmd_lo, self._cmd_hi, out=self._cmd)
+        else:
+            np.clip(cmd.reshape(self._B, 4), 0.0, self.params.max_thrust, out=self._cmd)
         b = self._bundles
         st = self._streams
         st.refill(self._parallel, self._threads)
@@ -1290,6 +1320,22 @@ class SwarmSim:
         else:
             with _threads.numba_threads(self._threads):
                 self._call(dynamics.physics_parallel, b.vehicles, self._fflat, self._consts, self.substeps)
+        if self._ground_rows.size:
+            self._call(
+                ground_physics,
+                self._ground_rows,
+                self._state,
+                self._cmd,
+                self._fflat,
+                self._step_base,
+                self._env_of,
+                self._alive,
+                self._specific_force,
+                self.config.physics_hz,
+                self.substeps,
+                self.config.qbot.as_vector(),
+                self.params.gravity,
+            )
         if self.config.battery is not None:
             self._per_env(_battery_update, b.batch, b.battery)
         self._steps += 1
@@ -1433,6 +1479,12 @@ class SwarmSim:
         return self._threads
 
     @property
+    def initial_command(self) -> np.ndarray:
+        """(N, 4) every follower's command at the start of an episode: hover thrusts [N], a ground robot's wheels
+        at rest (0 rad/s)."""
+        return self._start.command.copy()
+
+    @property
     def time(self) -> np.ndarray:
         """(E,) simulation time of each env [s]."""
         return self._steps / self.config.control_hz
@@ -1497,6 +1549,9 @@ class SwarmSim:
         rows = (np.asarray(ids, dtype=np.int64)[:, None] * N + np.arange(N)).ravel()
         thrust, sf = np.empty((rows.size, 4)), np.empty((rows.size, 3))
         self._rotor_readouts(rows, thrust, sf)
+        ground = self._ground[rows]
+        thrust[ground] = 0.0  # a ground robot at rest: no rotors, the ground carries its weight
+        sf[ground] = (0.0, 0.0, -self.params.gravity)
         self._thrust[rows] = thrust
         self._specific_force[rows] = sf
 
@@ -1505,6 +1560,7 @@ class SwarmSim:
         current state, wind, downwash and fault state (``gain kappa GE (k_f w^2 + aerodynamic terms)``)."""
         thrust, sf = np.empty((self._B, 4)), np.empty((self._B, 3))
         self._rotor_readouts(np.arange(self._B), thrust, sf)
+        thrust[self._ground_rows] = 0.0
         return thrust.reshape(self.num_envs, self.num_followers, 4)
 
     @property

@@ -525,7 +525,7 @@ def _run_tile(lo, hi, v, f, C, nsub, W):
     """The vehicles ``lo..hi-1`` of :func:`physics_serial` in the work buffer ``W``: load, integrate, store."""
     n = hi - lo
     # bound once (binding an array costs a reference-count update)
-    state, cmd, vparams, wind, rotor_wind, env_of, step_base, alive, status, vfac, thrust_out, sf_out = v
+    state, cmd, vparams, wind, rotor_wind, env_of, step_base, alive, status, vfac, thrust_out, sf_out, ground = v
     f_kind, f_lam, f_bias, f_onset, f_invramp, f_a0, f_gate, f_stuck, _, _, _, f_prop = f  # a flat FaultArrays
     # load (padding lanes copy the tile's first vehicle so they follow a valid trajectory)
     for i in range(TILE):
@@ -551,7 +551,8 @@ def _run_tile(lo, hi, v, f, C, nsub, W):
             W[(_WIND + j) * TILE + i] = wind[b, j]
         W[_VF * TILE + i] = vfac[b, 0]
         W[_VCAP * TILE + i] = vfac[b, 1]
-        W[_ALIVE * TILE + i] = 1.0 if alive[b] else 0.0
+        # a ground robot's lane idles (its own kernel moves it: swarm_env.ground.ground_physics)
+        W[_ALIVE * TILE + i] = 1.0 if alive[b] and not ground[b] else 0.0
         W[_TB * TILE + i] = step_base[e]
         W[_STAT * TILE + i] = status[b]
     hz = C[C_PHYSICS_HZ]
@@ -581,6 +582,8 @@ def _run_tile(lo, hi, v, f, C, nsub, W):
     # store back the real lanes
     for i in range(n):
         b = lo + i
+        if ground[b]:
+            continue
         for j in range(STATE_DIM):
             state[b, j] = W[(_X + j) * TILE + i]
         for k in range(4):
@@ -623,6 +626,8 @@ class VehicleArrays(NamedTuple):
     specific_force: np.ndarray
     """(B, 3) out: the specific force (non-gravitational force per unit mass, body axes) [m/s^2] at the last RK4
     stage of the step (an accelerometer's true reading in flight)."""
+    ground: np.ndarray
+    """(B,) bool: ground robots (``SimConfig.followers``), which this kernel leaves alone."""
 
 
 @nb.njit(**_JIT)

@@ -134,6 +134,7 @@ from .core import LEADER_NAMES, SwarmSim
 from .dynamics import STATUS_NAMES
 from .errors import ActionError, ConfigError, EpisodeEndedError, NotResetError
 from .faults import FAULT_KINDS
+from .ground import WHEEL_NAMES, agent_names
 from .params import MOTOR_NAMES, STATE_DIM
 from .scenarios import ScenarioConfig, make_scenario
 
@@ -202,7 +203,7 @@ class SwarmParallelEnv(RenderedFace, ParallelEnv):
         self.sim = SwarmSim(config, num_envs=1)
         self.params = self.sim.params
         n = config.num_followers
-        self.possible_agents = [f"uav_{i}" for i in range(n)]
+        self.possible_agents = agent_names(config.follower_types)
         self.agent_name_mapping = {a: i for i, a in enumerate(self.possible_agents)}
         self.agents: list[str] = []
         self._frozen = np.zeros(n, dtype=bool)
@@ -210,9 +211,19 @@ class SwarmParallelEnv(RenderedFace, ParallelEnv):
         self.task = task.TaskLayer(self.sim, config)
         self.obs_dim = self.task.obs_dim
         self.obs_names = task.obs_names(config.oracle_observations)
+        # a ground robot (ugv_*) sees the entries of the row that apply to it and commands its two wheels
+        self._ground = config.ground_followers
+        self._ground_obs = task.ground_obs_index(config.oracle_observations)
+        self._wheel_max = float(config.qbot.max_wheel_speed)
         # one space object per agent, returned as is (PettingZoo checks identity; seeding is per agent)
-        self._obs_spaces = {a: observation_box(self.obs_dim) for a in self.possible_agents}
-        self._act_spaces = {a: action_box() for a in self.possible_agents}
+        self._obs_spaces = {
+            a: observation_box(self._ground_obs.size if self._ground[i] else self.obs_dim)
+            for i, a in enumerate(self.possible_agents)
+        }
+        self._act_spaces = {
+            a: action_box(len(WHEEL_NAMES) if self._ground[i] else len(MOTOR_NAMES))
+            for i, a in enumerate(self.possible_agents)
+        }
         self.state_space = observation_box(STATE_DIM * n + len(LEADER_NAMES))
         self._fmax = self.params.max_thrust
         self._hover = self.params.hover_thrust
@@ -334,18 +345,29 @@ class SwarmParallelEnv(RenderedFace, ParallelEnv):
             parts += [f"unknown agent {a!r} (the agents are {self.possible_agents})" for a in unknown]
             raise ActionError("; ".join(parts) + f"; pass exactly one action per agent in env.agents = {live}")
         m = len(MOTOR_NAMES)
-        raw = np.empty((len(live), m))
-        for k, agent in enumerate(live):
-            raw[k] = action_array(actions[agent], (m,), f"action of {agent!r}")
-        check_finite(raw, lambda k: f"action of {live[k]!r}")
-        np.clip(raw, -1.0, 1.0, out=raw)
-        idx = [self.agent_name_mapping[a] for a in live]
-        cmd = np.full((self.num_followers, m), self._hover)
-        if self.config.action_mode == "residual":
-            base = self._residual_base()
-            cmd[idx] = np.clip(base[idx] + raw * (self.config.residual_scale * self._fmax), 0.0, self._fmax)
-        else:
-            cmd[idx] = (raw + 1.0) * (0.5 * self._fmax)
+        cmd = self.sim.initial_command  # hover; a ground robot's wheels at rest
+        residual = self.config.action_mode == "residual"
+        base = self._residual_base() if residual and live else None  # once a step: the base policy has state
+        for kind, width in ((False, m), (True, len(WHEEL_NAMES))):
+            agents = [a for a in live if self._ground[self.agent_name_mapping[a]] == kind]
+            if not agents:
+                continue
+            raw = np.empty((len(agents), width))
+            for k, agent in enumerate(agents):
+                raw[k] = action_array(actions[agent], (width,), f"action of {agent!r}")
+            check_finite(raw, lambda k, agents=agents: f"action of {agents[k]!r}")
+            np.clip(raw, -1.0, 1.0, out=raw)
+            idx = [self.agent_name_mapping[a] for a in agents]
+            if kind:  # wheel speeds [rad/s]
+                wmax = self._wheel_max
+                if residual:
+                    cmd[idx, :width] = np.clip(base[idx, :width] + raw * (self.config.residual_scale * wmax), -wmax, wmax)
+                else:
+                    cmd[idx, :width] = raw * wmax
+            elif residual:
+                cmd[idx] = np.clip(base[idx] + raw * (self.config.residual_scale * self._fmax), 0.0, self._fmax)
+            else:
+                cmd[idx] = (raw + 1.0) * (0.5 * self._fmax)
         return cmd
 
     def _observations(self, fault: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
@@ -353,7 +375,8 @@ class SwarmParallelEnv(RenderedFace, ParallelEnv):
         out = {}
         for a in self.agents:
             i = self.agent_name_mapping[a]
-            out[a] = np.zeros(self.obs_dim, np.float32) if self._frozen[i] else o[i].copy()
+            row = o[i, self._ground_obs] if self._ground[i] else o[i].copy()
+            out[a] = np.zeros_like(row) if self._frozen[i] else row
         return out
 
     def _infos(self, fault: dict[str, np.ndarray]) -> dict[str, dict]:
@@ -403,9 +426,11 @@ class SwarmParallelEnv(RenderedFace, ParallelEnv):
         self._residual.reset(seed=seed)
 
     def _residual_base(self) -> np.ndarray:
-        """The base policy's thrust commands (N, 4) [N] for the live agents (hover for the others), in float64
-        as the vector faces compute them; a batched policy (``act_array``) acts on the rows of the live agents."""
-        base = np.full((self.num_followers, len(MOTOR_NAMES)), self._hover)
+        """The base policy's commands (N, 4) for the live agents (the initial command for the others), in float64
+        as the vector faces compute them: thrusts [N], a ground robot's wheel speeds [rad/s] in entries 0-1; a
+        batched policy (``act_array``) acts on the full observation rows of the live agents (a ground robot's
+        action in its first two entries), a dict policy on the agents' observations."""
+        base = self.sim.initial_command
         policy = self._residual
         if hasattr(policy, "act_array"):
             live = (self.agent_name_mapping[a] for a in self.agents)
@@ -415,14 +440,25 @@ class SwarmParallelEnv(RenderedFace, ParallelEnv):
                 f = self.sim.fault_state()
                 truth = {k: f[k][0, idx] for k in ("effectiveness", "bias")}
             act = np.asarray(policy.act_array(self.task.obs[0, idx], slots=idx, truth=truth), dtype=np.float64)
-            base[idx] = (np.clip(act, -1.0, 1.0) + 1.0) * (0.5 * self._fmax)
+            for k, i in enumerate(idx):
+                base[i] = self._command_of(i, act[k])
             return base
-        obs = {a: self.task.obs[0, i] for a in self.agents if not self._frozen[i := self.agent_name_mapping[a]]}
+        obs = self._observations(None)
+        obs = {a: o for a, o in obs.items() if not self._frozen[self.agent_name_mapping[a]]}
         for a, v in policy.act(obs).items():
-            base[self.agent_name_mapping[a]] = (np.clip(np.asarray(v, dtype=np.float64), -1.0, 1.0) + 1.0) * (
-                0.5 * self._fmax
-            )
+            i = self.agent_name_mapping[a]
+            base[i] = self._command_of(i, np.asarray(v, dtype=np.float64))
         return base
+
+    def _command_of(self, i: int, action: np.ndarray) -> np.ndarray:
+        """Follower ``i``'s command (4,) from a normalised action: thrusts [N]; a ground robot's wheel speeds
+        [rad/s] from the action's first two entries, then zeros."""
+        a = np.clip(action, -1.0, 1.0)
+        if self._ground[i]:
+            out = np.zeros(len(MOTOR_NAMES))
+            out[: len(WHEEL_NAMES)] = a[: len(WHEEL_NAMES)] * self._wheel_max
+            return out
+        return (a + 1.0) * (0.5 * self._fmax)
 
     # ----------------------------------------------------------------- rendering
     def _record_trails(self) -> None:

@@ -32,6 +32,7 @@ from .faults import (
     FaultProcess,
     FaultSpec,
 )
+from .ground import WHEEL_FAULT_KINDS
 
 FAULT_UNIFORMS = 27
 """Uniforms in [0, 1) per vehicle that one episode's fault draw consumes (:func:`draw_faults`):
@@ -140,10 +141,12 @@ class FaultDraw(NamedTuple):
 
 
 class _KindTables(NamedTuple):
-    """Per kind of a process's ``kinds`` (index ``k``): the weights' CDF, the kind codes, (low, span) of the
-    magnitude and the two durations (NaN where the kind has none)."""
+    """Per kind of a process's ``kinds`` (index ``k``): the weights' CDF, the CDF of the kinds a ground robot's
+    wheel can have (:data:`~swarm_env.ground.WHEEL_FAULT_KINDS`; all 2.0, never reached, when the process has
+    none), the kind codes, (low, span) of the magnitude and the two durations (NaN where the kind has none)."""
 
     cdf: np.ndarray
+    wheel_cdf: np.ndarray
     codes: np.ndarray
     magnitude_lo: np.ndarray
     magnitude_span: np.ndarray
@@ -154,7 +157,8 @@ class _KindTables(NamedTuple):
 
 
 class _DrawRule(NamedTuple):
-    """A process's scalar draw rules: faulty probability, the cap (N without one), motors ``lo..hi``, onset range."""
+    """A process's scalar draw rules: faulty probability, the cap (N without one), motors ``lo..hi``, onset range,
+    whether a wheel can draw a kind of the process."""
 
     prob: float
     cap: int
@@ -162,9 +166,10 @@ class _DrawRule(NamedTuple):
     hi: int
     onset_lo: float
     onset_hi: float
+    wheels: bool
 
 
-def draw_faults(process: FaultProcess, u: np.ndarray) -> FaultDraw:
+def draw_faults(process: FaultProcess, u: np.ndarray, ground: np.ndarray | None = None) -> FaultDraw:
     """The faults of ``n`` episodes drawn from ``process``, from uniforms ``u`` of shape ``(n, N,
     FAULT_UNIFORMS)`` (layout at :data:`FAULT_UNIFORMS`); every episode only uses its own row.
 
@@ -173,9 +178,14 @@ def draw_faults(process: FaultProcess, u: np.ndarray) -> FaultDraw:
     * it fails ``lo + floor(u2 (hi - lo + 1))`` motors (uniform in ``motors_per_vehicle``), those with the
       smallest motor keys ``u3..u6`` (a uniformly random set of distinct motors);
     * a failing motor's kind is ``kinds[searchsorted(cdf, u, "right")]`` (as ``rng.choice(p=weights)``), and
-      its onset, magnitude and durations are ``low + (high - low) u`` (as ``rng.uniform``) in their ranges.
+      its onset, magnitude and durations are ``low + (high - low) u`` (as ``rng.uniform``) in their ranges;
+    * a ground robot (``ground[v]``, (N,) bool; :mod:`swarm_env.ground`) fails at most its two wheels (motor
+      entries 0-1: the smallest of the keys ``u3, u4``), each with a kind drawn over the process's wheel kinds
+      alone (their weights renormalised, from the same uniform); a process without a wheel kind leaves it
+      healthy. The other followers' draws do not change.
     """
     n, N, _ = u.shape
+    ground = np.zeros(N, dtype=np.bool_) if ground is None else np.asarray(ground, dtype=np.bool_)
     cap = process.max_faulty_vehicles
     lo, hi = process.motors_per_vehicle
     olo, ohi = process.onset_s
@@ -186,6 +196,7 @@ def draw_faults(process: FaultProcess, u: np.ndarray) -> FaultDraw:
         int(hi),
         float(olo),
         float(ohi),
+        bool(_kind_tables(process)[0].wheel_cdf[-1] <= 1.0),
     )
     shape = (n, N, 4)
     out = FaultDraw(
@@ -197,17 +208,17 @@ def draw_faults(process: FaultProcess, u: np.ndarray) -> FaultDraw:
         extra1=np.empty(shape),
         extra2=np.empty(shape),
     )
-    _draw_kernel(u, rule, _kind_tables(process)[0], out)
+    _draw_kernel(u, rule, _kind_tables(process)[0], ground, out)
     return out
 
 
 @nb.njit(cache=True)
-def _draw_kernel(u, rule, tables, out):
+def _draw_kernel(u, rule, tables, ground, out):
     """:func:`draw_faults`'s draw. A rank is the number of smaller keys (ties by index, as a stable sort;
     continuous uniforms never tie)."""
     n, N, _ = u.shape
-    prob, cap, lo, hi, olo, ohi = rule
-    cdf, codes, m_lo, m_span, x1_lo, x1_span, x2_lo, x2_span = tables
+    prob, cap, lo, hi, olo, ohi, wheels = rule
+    all_cdf, wheel_cdf, codes, m_lo, m_span, x1_lo, x1_span, x2_lo, x2_span = tables
     failed, kind, code, onset, magnitude, extra1, extra2 = out
     nk = codes.size
     for e in range(n):
@@ -220,12 +231,19 @@ def _draw_kernel(u, rule, tables, out):
                         rank += 1
                 faulty = rank < cap
             n_motors = min(lo + np.int64(u[e, v, 2] * (hi - lo + 1)), hi)
+            actuators = 4
+            cdf = all_cdf
+            if ground[v]:  # two wheels, wheel kinds only
+                actuators = 2
+                n_motors = min(n_motors, 2)
+                cdf = wheel_cdf
+                faulty = faulty and wheels
             for m in range(4):
                 rank = 0
-                for j in range(4):
+                for j in range(actuators):
                     if u[e, v, 3 + j] < u[e, v, 3 + m] or (u[e, v, 3 + j] == u[e, v, 3 + m] and j < m):
                         rank += 1
-                f = faulty and rank < n_motors
+                f = faulty and m < actuators and rank < n_motors
                 b = 7 + 5 * m
                 k = 0
                 while k < nk and cdf[k] <= u[e, v, b]:
@@ -254,6 +272,8 @@ def _kind_tables(process: FaultProcess) -> tuple[_KindTables, list[str], list[tu
     kinds = [k for k, _ in process.kinds]
     cdf = np.cumsum([w for _, w in process.kinds])
     cdf /= cdf[-1]
+    wheel_cdf = np.cumsum([w if k in WHEEL_FAULT_KINDS else 0.0 for k, w in process.kinds])
+    wheel_cdf = wheel_cdf / wheel_cdf[-1] if wheel_cdf[-1] > 0 else np.full(len(kinds), 2.0)
     nan = (math.nan, math.nan)
     mag_range = {
         LOE: process.loss_of_effectiveness,
@@ -272,7 +292,7 @@ def _kind_tables(process: FaultProcess) -> tuple[_KindTables, list[str], list[tu
         ranges += [r[:, 0], r[:, 1] - r[:, 0]]
     drawn = {INTERMITTENT: ("magnitude", "mean_active_s", "mean_inactive_s"), INCIPIENT: ("magnitude", "ramp_s")}
     fields_drawn = [drawn.get(c, ("magnitude",) if c in mag_range else ()) for c in codes]
-    return _KindTables(cdf, codes, *ranges), kinds, fields_drawn
+    return _KindTables(cdf, wheel_cdf, codes, *ranges), kinds, fields_drawn
 
 
 def drawn_fault_specs(process: FaultProcess, draw: FaultDraw) -> list[tuple[FaultSpec, ...]]:

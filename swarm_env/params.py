@@ -78,11 +78,13 @@ LINEARIZATION_NAMES: tuple[str, ...] = (
 
 def motor_index(motor: int | str) -> int:
     """Index 0..3 of a motor given by index or by name (``"rear"``, ``"front"``, ``"left"``, ``"right"``,
-    or the paper's ``"u1"``..``"u4"``)."""
+    or the paper's ``"u1"``..``"u4"``; a ground robot's wheels: ``"left_wheel"`` 0, ``"right_wheel"`` 1)."""
     if isinstance(motor, str):
         key = motor.lower()
         if key in MOTOR_NAMES:
             return MOTOR_NAMES.index(key)
+        if key in ("left_wheel", "right_wheel"):
+            return 0 if key == "left_wheel" else 1
         if key in ("u1", "u2", "u3", "u4"):
             return int(key[1]) - 1
         raise ConfigError(

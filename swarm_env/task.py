@@ -20,6 +20,7 @@ from .attitude import euler_from_quaternion
 from .core import MEASUREMENT_NAMES, MESSAGE_NAMES, SwarmSim
 from .dynamics import STATUS_COLLISION
 from .formation import forward_lateral_one
+from .ground import WHEEL_NAMES
 from .params import MOTOR_NAMES, STATE_INDEX
 from .scenarios import RewardWeights, ScenarioConfig
 
@@ -74,6 +75,40 @@ def obs_names(oracle: bool = False) -> tuple[str, ...]:
     return OBS_NAMES + (_ORACLE_NAMES if oracle else ())
 
 
+# a ground robot's observation: the entries of the row that mean something for a level vehicle on the ground,
+# its wheels in the previous-command and oracle entries of the first two motors (the formation part, errors and
+# the leader's message, is the quadrotors' own)
+_GROUND_ROW: tuple[tuple[str, str], ...] = (
+    *((n, n) for n in ("x", "y", "vx", "vy", "psi", "r", "e_f", "e_l")),
+    *((n, n) for n in OBS_NAMES if n.startswith("leader_")),
+    ("cmd_left_wheel", f"cmd_{MOTOR_NAMES[0]}"),
+    ("cmd_right_wheel", f"cmd_{MOTOR_NAMES[1]}"),
+    ("slot_f", "slot_f"),
+    ("slot_l", "slot_l"),
+)
+"""(ground observation name, the row entry it reads)."""
+_GROUND_ORACLE: tuple[tuple[str, str], ...] = (
+    ("oracle_lambda_left_wheel", f"oracle_lambda_{MOTOR_NAMES[0]}"),
+    ("oracle_lambda_right_wheel", f"oracle_lambda_{MOTOR_NAMES[1]}"),
+    ("oracle_bias_left_wheel", f"oracle_bias_{MOTOR_NAMES[0]}"),
+    ("oracle_bias_right_wheel", f"oracle_bias_{MOTOR_NAMES[1]}"),
+)
+
+
+def ground_obs_names(oracle: bool = False) -> tuple[str, ...]:
+    """Names of a ground robot's observation entries (``parallel_env``'s ``ugv_*`` agents), with the oracle
+    block if ``oracle``; units as the quadrotors' entries of the same name, the wheels' commands normalised like
+    the ground robot's actions (``w_c / w_wheel_max``)."""
+    return tuple(n for n, _ in _GROUND_ROW + (_GROUND_ORACLE if oracle else ()))
+
+
+def ground_obs_index(oracle: bool = False) -> np.ndarray:
+    """The entries of the full observation row (:data:`OBS_NAMES`) a ground robot's observation holds, in
+    :func:`ground_obs_names`' order."""
+    row = {n: i for i, n in enumerate(obs_names(oracle=True))}
+    return np.array([row[r] for _, r in _GROUND_ROW + (_GROUND_ORACLE if oracle else ())], dtype=np.int64)
+
+
 # the kernels' indices, all from the tables above and the simulator's readout layouts
 _OBS = {n: i for i, n in enumerate(obs_names(oracle=True))}
 _MEAS = {n: i for i, n in enumerate(MEASUREMENT_NAMES)}
@@ -93,6 +128,7 @@ _G_X, _G_Y, _G_Z, _G_PSI = _MSG["x"], _MSG["y"], _MSG["z"], _MSG["psi"]
 _S_QW, _S_QX, _S_QY, _S_QZ = STATE_INDEX["qw"], STATE_INDEX["qx"], STATE_INDEX["qy"], STATE_INDEX["qz"]
 _F, _L, _H = 0, 1, 2  # (e_f, e_l, e_h) in SwarmSim.formation_errors; (f*, l*) in SwarmSim.desired_offsets
 _MOTORS = len(MOTOR_NAMES)
+_WHEELS = len(WHEEL_NAMES)
 
 
 # ----------------------------------------------------------------------------- kernel argument bundles
@@ -152,13 +188,16 @@ class RewardTerms(NamedTuple):
 
 
 class TaskConstants(NamedTuple):
-    """The task's constants: thrust scale and hover [N], control-point offset ``d`` [m], oracle flag (the reward
-    weights are a bundle of their own: numba's parallel kernels take no nested tuples)."""
+    """The task's constants: thrust scale and hover [N], control-point offset ``d`` [m], oracle flag, the ground
+    robots (N,) bool and their wheel-speed scale [rad/s] (the reward weights are a bundle of their own: numba's
+    parallel kernels take no nested tuples)."""
 
     hover: float
     fmax: float
     control_offset: float
     oracle: bool
+    ground: np.ndarray
+    wheel_max: float
 
 
 # ----------------------------------------------------------------------------- kernels
@@ -181,11 +220,15 @@ def _observe(sim, task, k, envs):
             f, l = forward_lateral_one(m[_M_X], m[_M_Y], m[_M_PSI], g[_G_X], g[_G_Y], g[_G_PSI], k.control_offset)
             o[_O_EF] = f - offsets[n, _F]
             o[_O_EL] = l - offsets[n, _L]
-            o[_O_EH] = g[_G_Z] - m[_M_Z]
+            o[_O_EH] = 0.0 if k.ground[n] else g[_G_Z] - m[_M_Z]
             for j in range(_LEADER_OBS.shape[0]):
                 o[_LEADER_OBS[j]] = g[_LEADER_MSG[j]]
-            for q in range(_MOTORS):
-                o[_O_CMD + q] = task.cmd[e, n, q] * scale - 1.0
+            if k.ground[n]:  # wheel speeds (left, right) normalised like a ground robot's actions, then nothing
+                for q in range(_MOTORS):
+                    o[_O_CMD + q] = task.cmd[e, n, q] / k.wheel_max if q < _WHEELS else 0.0
+            else:
+                for q in range(_MOTORS):
+                    o[_O_CMD + q] = task.cmd[e, n, q] * scale - 1.0
             o[_O_SLOT_F] = offsets[n, _F]
             o[_O_SLOT_L] = offsets[n, _L]
             if k.oracle:
@@ -209,9 +252,14 @@ def _rewards(sim, task, k, w):
             fe = ferr[e, n]
             eff = 0.0
             rate = 0.0
-            for q in range(_MOTORS):
-                eff += ((cmd[e, n, q] - hover) / fmax) ** 2
-                rate += ((cmd[e, n, q] - prev_cmd[e, n, q]) / fmax) ** 2
+            if k.ground[n]:  # the wheels' speed commands as fractions of their limit, their mean over 2 wheels
+                for q in range(_WHEELS):
+                    eff += 2.0 * (cmd[e, n, q] / k.wheel_max) ** 2
+                    rate += 2.0 * ((cmd[e, n, q] - prev_cmd[e, n, q]) / k.wheel_max) ** 2
+            else:
+                for q in range(_MOTORS):
+                    eff += ((cmd[e, n, q] - hover) / fmax) ** 2
+                    rate += ((cmd[e, n, q] - prev_cmd[e, n, q]) / fmax) ** 2
             s = state[e, n]
             phi, theta, _ = euler_from_quaternion(s[_S_QW], s[_S_QX], s[_S_QY], s[_S_QZ])
             cost = (
@@ -312,7 +360,9 @@ class TaskLayer:
         self.hover = float(sim.params.hover_thrust)
         self.episode_steps = int(config.episode_steps)
         self.d = float(config.formation.control_offset)
-        self.constants = TaskConstants(self.hover, self.fmax, self.d, self.oracle)
+        self.ground = config.ground_followers
+        self.wheel_max = float(config.qbot.max_wheel_speed)
+        self.constants = TaskConstants(self.hover, self.fmax, self.d, self.oracle, self.ground, self.wheel_max)
         self.reward_terms = RewardTerms.of(config.reward_weights)
         self.obs = np.zeros((E, N, self.obs_dim), dtype=np.float32)
         self.rew = np.zeros((E, N))
@@ -343,8 +393,8 @@ class TaskLayer:
         self.live[ids] = True
         self.t[ids] = 0
         self.limit[ids] = self.episode_steps
-        self.prev_cmd[ids] = self.hover
-        self.cmd[ids] = self.hover
+        self.prev_cmd[ids] = self.sim.initial_command
+        self.cmd[ids] = self.sim.initial_command
         self.terminated[ids] = False
         self.truncated[ids] = False
         self.rew[ids] = 0.0
