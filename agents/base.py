@@ -18,6 +18,9 @@ import numpy as np
 from swarm_env._deprecation import moved
 from swarm_env._threads import run_chunks
 from swarm_env.errors import ConfigError
+from swarm_env.task import ground_obs_index
+
+from .ground import GroundFormationGains, GroundFormationLaw
 
 THREADED_MIN_SLOTS = 512
 """Batches of at least this many slots run the policies' per-slot kernels on two threads (:func:`per_slot`)."""
@@ -66,7 +69,7 @@ class Policy:
     privileged = False
     slot_state: tuple[str, ...] = ()
 
-    def __init__(self, env, **params: Any) -> None:
+    def __init__(self, env, ground_gains: GroundFormationGains | None = None, **params: Any) -> None:
         unwrapped = getattr(env, "unwrapped", env)
         if not hasattr(unwrapped, "config") or not hasattr(unwrapped, "params"):
             raise ConfigError(
@@ -81,6 +84,8 @@ class Policy:
         self.env = unwrapped
         self.params = unwrapped.params  # nominal model
         self.config = unwrapped.config
+        # the ground robots of a mixed formation fly the paper's PI law, whatever the policy (agents.ground)
+        ground = unwrapped.config.ground_followers
         self.dt = 1.0 / unwrapped.config.control_hz
         self.agents = list(getattr(unwrapped, "possible_agents", ()))
         self.index = {a: i for i, a in enumerate(self.agents)}
@@ -89,6 +94,11 @@ class Policy:
         self.d = float(unwrapped.config.formation.control_offset)
         self.fmax = self.params.max_thrust
         self._all_slots = np.arange(self.num_slots, dtype=np.int64)
+        self._ground_slot = ground[self._all_slots % ground.size]
+        self._ground_law = (
+            GroundFormationLaw(unwrapped.config.qbot, self.d, self.dt, ground_gains) if self._ground_slot.any() else None
+        )
+        self._ground_obs = ground_obs_index(unwrapped.config.oracle_observations)
         # big batches run the per-slot kernels in chunks on the simulator's worker pool, as the simulator does
         # (not with threads=1; the kernels release the GIL and each slot's state is its own)
         sim = getattr(unwrapped, "sim", None)
@@ -114,7 +124,7 @@ class Policy:
         if self.privileged and infos is not None:
             truth = {k: np.stack([infos[a][f"fault_{k}"] for a in names]) for k in ("effectiveness", "bias")}
         actions = self._actions(idx, obs, truth)
-        return {a: actions[k] for k, a in enumerate(names)}
+        return {a: actions[k, :2] if self._ground_slot[idx[k]] else actions[k] for k, a in enumerate(names)}
 
     def act_array(self, obs, slots=None, truth: dict | None = None) -> np.ndarray:
         """Actions (k, 4) float32 in [-1, 1] for observations ``obs`` (k, D) of the slots ``slots`` (default:
@@ -157,9 +167,13 @@ class Policy:
     # -- internals
     def _full_reset(self) -> None:
         self._reset_state()
+        ground = ()
+        if self._ground_law is not None:
+            self._ground_law.reset(self.num_slots)
+            ground = (self._ground_law,)
         self._initial_rows = []
         if self.num_slots:
-            for holder in (self, *self._components()):
+            for holder in (self, *self._components(), *ground):
                 for name in holder.slot_state:
                     arr = getattr(holder, name)
                     self._initial_rows.append((arr, arr[0].copy()))
@@ -171,7 +185,25 @@ class Policy:
         return ids.astype(np.int64, copy=False)
 
     def _actions(self, idx: np.ndarray, obs: np.ndarray, truth: dict | None) -> np.ndarray:
-        """Actions (k, 4) float32 from the thrust commands of :meth:`_act`."""
+        """Actions (k, 4) float32 of the slots ``idx``: the quadrotors' from :meth:`_air_actions`, a ground robot's
+        wheel commands from the paper's PI law (:mod:`agents.ground`) in entries 0-1 (2-3 zero)."""
+        ground = self._ground_slot[idx]
+        if not ground.any():
+            return self._air_actions(idx, obs, truth)
+        out = np.zeros((idx.size, 4), dtype=np.float32)
+        air = ~ground
+        if air.any():
+            sub = None if truth is None else {k: v[air] for k, v in truth.items()}
+            out[air] = self._air_actions(idx[air], obs[air], sub)
+        out[ground, :2] = self._ground_actions(idx[ground], obs[ground])
+        return out
+
+    def _ground_actions(self, idx: np.ndarray, obs: np.ndarray) -> np.ndarray:
+        """Normalised wheel commands (k, 2) of ground-robot slots: the paper's PI law (:mod:`agents.ground`)."""
+        return self._ground_law.act(idx, obs)
+
+    def _air_actions(self, idx: np.ndarray, obs: np.ndarray, truth: dict | None) -> np.ndarray:
+        """Actions (k, 4) float32 of quadrotor slots from the thrust commands of :meth:`_act`."""
         thrust = self._act(idx, obs, truth)
         return np.clip(thrust * (2.0 / self.fmax) - 1.0, -1.0, 1.0).astype(np.float32)
 
@@ -182,7 +214,14 @@ class Policy:
         if unknown:
             raise KeyError(f"{self.name}: unknown agent(s) {unknown}; this policy was built for {self.agents}")
         idx = np.fromiter((self.index[a] for a in names), dtype=np.int64, count=len(names))
-        return names, idx, np.stack([np.asarray(observations[a], dtype=np.float64) for a in names])
+        rows = np.zeros((len(names), self.obs_dim))
+        for k, a in enumerate(names):
+            o = np.asarray(observations[a], dtype=np.float64)
+            if self._ground_slot[idx[k]]:  # a ground robot's own observation: its entries of the full row
+                rows[k, self._ground_obs] = o
+            else:
+                rows[k] = o
+        return names, idx, rows
 
     # -- for subclasses
     def _reset_state(self) -> None:

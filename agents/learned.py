@@ -208,7 +208,14 @@ class LearnedPolicy(Policy):
         z = (obs - self._mean) / np.sqrt(self._var + self._eps)
         return np.clip(z, -self._clip, self._clip).astype(np.float32)
 
-    def _actions(self, idx, obs, truth):
+    def _ground_actions(self, idx, obs):
+        """The ground robots fly the paper's PI law; on a residual-mode env (this model's actions are corrections of
+        the env's base policy, which flies that law for them) their correction is zero."""
+        if self.config.action_mode == "residual":
+            return np.zeros((idx.size, 2))
+        return super()._ground_actions(idx, obs)
+
+    def _air_actions(self, idx, obs, truth):
         x = self.normalize(obs)
         with torch_threads(self.torch_threads):
             actions, _ = self.network.predict(x, deterministic=self.deterministic)
@@ -260,11 +267,18 @@ class LearnedResidualPolicy(Policy):
         if getattr(self, "base", None) is not None:
             self.base.reset(seed=seed, slots=slots)
 
-    def _actions(self, idx, obs, truth):
-        correction = self.learned._actions(idx, obs, None)
+    def _ground_actions(self, idx, obs):
+        """The ground robots fly the paper's PI law (as the base policy flies them); on a residual-mode env, where this
+        policy's actions are corrections, theirs is zero."""
+        if not self.composed:
+            return np.zeros((idx.size, 2))
+        return super()._ground_actions(idx, obs)
+
+    def _air_actions(self, idx, obs, truth):
+        correction = self.learned._air_actions(idx, obs, None)
         if not self.composed:
             return correction
-        base = (self.base._actions(idx, obs, None).astype(np.float64) + 1.0) * (0.5 * self.fmax)
+        base = (self.base._air_actions(idx, obs, None).astype(np.float64) + 1.0) * (0.5 * self.fmax)
         thrust = np.clip(base + correction.astype(np.float64) * (self.scale * self.fmax), 0.0, self.fmax)
         return np.clip(thrust * (2.0 / self.fmax) - 1.0, -1.0, 1.0).astype(np.float32)
 

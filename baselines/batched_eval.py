@@ -69,6 +69,7 @@ class BatchResult:
     top_view: np.ndarray | None = None
     split: str | None = None
     first: int = 0
+    ground: np.ndarray | None = None  # (N,) bool: the ground robots of a mixed formation (no height, no motors)
 
     @property
     def post_fault_formation_rmse_m(self) -> np.ndarray:
@@ -94,6 +95,8 @@ class BatchResult:
             saturation=self.series["saturation"][e],
         )
         s["return"] = self.returns[e]
+        if self.ground is not None:
+            s["ground"] = self.ground
         return s
 
     def episode_metrics(self, e: int) -> tuple[dict, list[dict]]:
@@ -176,6 +179,7 @@ def run_batch(
     policy = agents.make(policy, venv) if isinstance(policy, str) else policy(venv)
     sim, task = venv.sim, venv.task
     E, N = sim.num_envs, venv.num_followers
+    ground = venv.config.ground_followers  # a ground robot has no height error and no motors: NaN in those records
     dt = 1.0 / venv.config.control_hz
     T = venv.config.episode_steps
     if split is None:
@@ -249,11 +253,12 @@ def run_batch(
             i = k - 1
             series["flying"][i] = up
             series["formation"][i] = np.where(up, np.sqrt(e2_form), np.nan)
-            series["height"][i] = np.where(up, np.abs(ferr[..., 2]), np.nan)
+            series["height"][i] = np.where(up & ~ground, np.abs(ferr[..., 2]), np.nan)
             cmd = sim.thrust_command  # the command applied during this step (vehicles flying at its start)
-            series["effort"] += np.where(flying, np.mean(((cmd - hover) / fmax) ** 2, axis=-1), 0.0)
-            series["saturation"] += np.where(flying, np.mean((cmd <= 1e-6) | (cmd >= fmax - 1e-6), axis=-1), 0.0)
-            motor_samples += flying
+            motors = flying & ~ground
+            series["effort"] += np.where(motors, np.mean(((cmd - hover) / fmax) ** 2, axis=-1), 0.0)
+            series["saturation"] += np.where(motors, np.mean((cmd <= 1e-6) | (cmd >= fmax - 1e-6), axis=-1), 0.0)
+            motor_samples += motors
             if estimates is not None:
                 lam_hat, det = (a.reshape(E, N, 4) for a in policy.fault_estimates())
                 fs = sim.fault_state()
@@ -287,9 +292,9 @@ def run_batch(
         faulty=faulty,
         onset_s=onset,
         formation_rmse_m=rms(0),
-        height_rmse_m=rms(1),
+        height_rmse_m=np.where(ground, np.nan, rms(1)),
         after_first_onset_formation_rmse_m=rms(3),
-        after_first_onset_height_rmse_m=rms(4),
+        after_first_onset_height_rmse_m=np.where(ground, np.nan, rms(4)),
         returns=returns,
         wall_s=wall,
         agent_steps=agent_steps,
@@ -303,4 +308,5 @@ def run_batch(
         specs=tuple(sim.fault_specs(e) for e in range(E)) if record else (),
         series=series,
         top_view=top,
+        ground=ground if ground.any() else None,
     )

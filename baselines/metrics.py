@@ -124,6 +124,13 @@ def onset_windows(specs, episode_s: float) -> list[Onset]:
     return out
 
 
+def _nanmean(x) -> float:
+    """Mean over the finite entries (NaN where there is none: e.g. the motor metrics of ground robots)."""
+    x = np.asarray(x, dtype=float)
+    x = x[np.isfinite(x)]
+    return float(x.mean()) if x.size else math.nan
+
+
 def episode_metrics(series: dict, specs, dt: float, settle_s: float) -> tuple[dict, list[dict]]:
     """Swarm-level values and per-onset records of one episode.
 
@@ -133,7 +140,8 @@ def episode_metrics(series: dict, specs, dt: float, settle_s: float) -> tuple[di
     (N,), ``effort`` / ``saturation`` (N,) the follower's mean ``((F_c - F_hover) / F_max)^2`` over its motors and
     the fraction of its motor-samples at 0 or F_max; for policies with an observer also ``detected`` (T, N, 4)
     bool, ``effectiveness_hat`` and ``effectiveness`` (T, N, 4) (estimate and truth) and ``active`` (T, N, 4)
-    bool (the fault has started). ``specs``: the episode's FaultSpec."""
+    bool (the fault has started); for a mixed formation ``ground`` (N,) bool, the ground robots (their height and
+    motor entries NaN), which adds each type's formation RMSE and crash rate. ``specs``: the episode's FaultSpec."""
     flying, form, height = series["flying"], series["formation"], series["height"]
     T, N = flying.shape
     t = dt * np.arange(1, T + 1)
@@ -150,10 +158,17 @@ def episode_metrics(series: dict, specs, dt: float, settle_s: float) -> tuple[di
         "formation_rmse_m": float(finite.mean()) if finite.size else math.nan,
         "worst_formation_rmse_m": float(finite.max()) if finite.size else math.nan,
         "height_rmse_m": float(np.nanmean(per_follower_h)) if np.isfinite(per_follower_h).any() else math.nan,
-        "control_effort": float(np.mean(series["effort"])),
-        "saturation_fraction": float(np.mean(series["saturation"])),
+        "control_effort": _nanmean(series["effort"]),
+        "saturation_fraction": _nanmean(series["saturation"]),
         "return": float(np.mean(series["return"])),
     }
+    ground = series.get("ground")
+    if ground is not None and ground.any():  # a mixed formation: each follower type on its own
+        for name, rows in (("qball", ~ground), ("qbot", ground)):
+            vals = per_follower[rows]
+            vals = vals[np.isfinite(vals)]
+            swarm[f"formation_rmse_{name}_m"] = float(vals.mean()) if vals.size else math.nan
+            swarm[f"crash_rate_{name}"] = float(crashed[rows].mean()) if rows.any() else math.nan
     observer = "detected" in series
     if observer:
         det = series["detected"]
@@ -251,6 +266,10 @@ METRICS = (
     Metric("control_effort", "effort [1e-3]", "swarm", 1000.0, "{:.2f}"),
     Metric("saturation_fraction", "saturation [%]", "swarm", 100.0, "{:.2f}"),
     Metric("return", "return", "swarm", 1.0, "{:.0f}", "high"),
+    Metric("formation_rmse_qball_m", "quadrotors' formation RMSE [cm]", "types", 100.0, "{:.1f}"),
+    Metric("crash_rate_qball", "quadrotors' crash rate", "types", 1.0, "{:.3f}"),
+    Metric("formation_rmse_qbot_m", "ground robots' formation RMSE [cm]", "types", 100.0, "{:.2f}"),
+    Metric("crash_rate_qbot", "ground robots' crash rate", "types", 1.0, "{:.3f}"),
     Metric("detection_delay_s", "detection delay [s]", "observer", 1.0, "{:.2f}", per_onset=True, conditional=True),
     Metric("detected", "detected", "observer", 1.0, "{:.2f}", "high", per_onset=True),
     Metric("isolated", "isolated", "observer", 1.0, "{:.2f}", "high", per_onset=True),
@@ -261,7 +280,8 @@ METRICS = (
 """The benchmark's columns, in table order."""
 GROUPS = {
     "fault": "after each fault onset, faulty followers (to the next onset or the end)",
-    "swarm": "swarm (every follower; RMSEs over t >= 5 s while flying)",
+    "swarm": "swarm (every follower; RMSEs over t >= 5 s while flying; height and motor columns: quadrotors)",
+    "types": "by follower type (a mixed formation: Qball-X4 quadrotors, Qbot 2 ground robots; t >= 5 s)",
     "observer": "fault detection and estimation (policies with a fault estimator)",
 }
 """The tables, ``group: title``."""

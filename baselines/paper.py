@@ -3,7 +3,9 @@
 For each experiment (``paper_single_fault``: Fig. 4-9; ``paper_dual_fault``: Fig. 10-15) and the faulty
 follower ``uav_0`` (the paper's Qball-X4): pitch, roll and height tracking (actual vs reference), the
 fault estimate vs the truth, the four motor commands (percent of full thrust), and the top view of the
-formation with the fault onsets marked.
+formation (the Qball-X4 and the Qbot2-F ground robot ``ugv_1`` beside it) with the fault onsets marked.
+It also prints, per experiment, the Qbot2-F's formation error after the first onset with and without the
+quadrotor's faults (the paper: "the failure of the UAV Qball-X4 does not affect the tracking of the Qbot2-F").
 
     python -m baselines.paper --out results/paper          # runs smo_ftc (and nominal for comparison)
 
@@ -108,8 +110,10 @@ def figures(tr: Trace, out: Path, prefix: str, compare: Trace | None = None) -> 
 
     fig, ax = subplots(figsize=(6, 6))
     ax.plot(tr.leader[:, 0], tr.leader[:, 1], "k-", lw=1.5, label="leader")
+    kinds = {"qball": "Qball-X4", "qbot": "Qbot2-F"}
     for i, a in enumerate(tr.agents):
-        ax.plot(tr.state[:, i, 0], tr.state[:, i, 1], lw=1, label=a + (" (faulty)" if i == v else ""))
+        label = f"{a} ({kinds[tr.config.follower_types[i]]}{', faulty' if i == v else ''})"
+        ax.plot(tr.state[:, i, 0], tr.state[:, i, 1], lw=1, label=label)
         ax.plot(tr.state[0, i, 0], tr.state[0, i, 1], "o", color=f"C{i}")
     for t0 in _onsets(tr):
         k = min(np.searchsorted(t, t0), t.size - 1)
@@ -122,6 +126,25 @@ def figures(tr: Trace, out: Path, prefix: str, compare: Trace | None = None) -> 
     ax.legend(fontsize=8)
     save(fig, "top_view")
     return paths
+
+
+def ground_follower_effect(scenario: str, seed: int = 0, split=DEFAULT_SPLIT, policy: str = "smo_ftc") -> dict:
+    """The ground followers' formation RMSE [m] from the scenario's first fault onset to the end, flown with the
+    quadrotor's faults and without them (``faults=None``), on the same episode: ``{agent: (with, without)}``."""
+    split = check_split(split, "ground_follower_effect")
+    faulty = rollout(policy, scenario, seed=seed, split=split)
+    healthy = rollout(policy, scenario, seed=seed, split=split, faults=None)
+    onset = min(_onsets(faulty), default=0.0)
+    out = {}
+    for i, a in enumerate(faulty.agents):
+        if faulty.config.follower_types[i] != "qbot":
+            continue
+        pair = []
+        for tr in (faulty, healthy):
+            e = tr.formation_error[tr.time >= onset, i, :2]
+            pair.append(float(np.sqrt(np.nanmean(np.sum(e**2, axis=1)))))
+        out[a] = tuple(pair)
+    return out
 
 
 def reproduce(out: Path, seed: int = 0, split=DEFAULT_SPLIT) -> list[Path]:
@@ -147,6 +170,12 @@ def main(argv: list[str] | None = None) -> None:
         ap.error(f"argument --seed: a split's seed is at most {MAX_SEED}, got {args.seed}")
     for p in reproduce(args.out, args.seed, args.split):
         print(f"wrote {p}")
+    for scenario in EXPERIMENTS:
+        for agent, (with_fault, without) in ground_follower_effect(scenario, args.seed, args.split).items():
+            print(
+                f"{scenario}: {agent} (Qbot2-F) formation RMSE after the first onset {100 * with_fault:.2f} cm with the "
+                f"quadrotor's faults, {100 * without:.2f} cm without"
+            )
 
 
 if __name__ == "__main__":

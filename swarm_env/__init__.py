@@ -25,12 +25,13 @@ from .errors import (
 )
 from .faults import FAULT_KINDS, FaultProcess, FaultSpec
 from .formation import Formation
+from .ground import FOLLOWER_TYPES, WHEEL_NAMES, QbotParams
 from .gym_env import SingleVehicleEnv
 from .leader import PAPER_ROUTE, LeaderRoute
 from .params import MOTOR_NAMES, STATE_NAMES, QuadParams
 from .scenarios import SCENARIOS, RewardWeights, ScenarioConfig, make_scenario, scenarios
 from .splits import Split, episode_seed, episode_seeds
-from .task import OBS_DIM, OBS_LAYOUT, OBS_NAMES
+from .task import GROUND_OBS_NAMES, OBS_DIM, OBS_LAYOUT, OBS_NAMES
 
 PARALLEL_ENV_ID = "swarm_env/Formation-v0"
 """PettingZoo registry id (``pettingzoo.make("parallel", PARALLEL_ENV_ID, scenario=...)``; also ``"aec"``)."""
@@ -97,6 +98,8 @@ __all__ = [
     "SimConfig",
     "Limits",
     "QuadParams",
+    "QbotParams",
+    "FOLLOWER_TYPES",
     "Formation",
     "LeaderRoute",
     "PAPER_ROUTE",
@@ -113,7 +116,9 @@ __all__ = [
     "OBS_DIM",
     "OBS_LAYOUT",
     "OBS_NAMES",
+    "GROUND_OBS_NAMES",
     "MOTOR_NAMES",
+    "WHEEL_NAMES",
     "STATE_NAMES",
     "LEADER_NAMES",
     "STATUS_NAMES",

@@ -115,7 +115,14 @@ def build_base(base_policy, env, method: str, requirement: str):
 
 # ----------------------------------------------------------------------------- single follower
 def single_follower(config: ScenarioConfig) -> ScenarioConfig:
-    """The scenario restricted to its first follower (its slot, start position and faults)."""
+    """The scenario restricted to its first follower (its slot, start position and faults), which must be a
+    quadrotor (the single-vehicle faces act on four motors)."""
+    if config.follower_types[0] != "qball":
+        raise ConfigError(
+            f"the single-vehicle faces (SingleVehicleEnv, the Gymnasium vector env) fly the scenario's first follower "
+            f"as a quadrotor, and it is a ground robot (followers[0] = {config.follower_types[0]!r}); put a "
+            f"quadrotor first (followers=('qball', ...)), or use parallel_env / vec_env, which take both types"
+        )
     if config.num_followers == 1:
         return config
     f = config.formation
@@ -130,7 +137,8 @@ def single_follower(config: ScenarioConfig) -> ScenarioConfig:
     faults = config.faults
     if isinstance(faults, tuple):
         faults = tuple(spec for spec in faults if spec.vehicle == 0) or None
-    return config.replace(num_followers=1, formation=formation, faults=faults)
+    followers = None if config.followers is None else config.followers[:1]
+    return config.replace(num_followers=1, formation=formation, faults=faults, followers=followers)
 
 
 # ----------------------------------------------------------------------------- rendering

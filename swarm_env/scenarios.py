@@ -210,10 +210,12 @@ class ScenarioConfig(SimConfig):
         return replace_checked(self, changes)
 
 
-# The paper's experiments (Section 4): 2 followers, the leader's square route at 0.7 m, the first 15 s
-# for forming up (the paper's take-off), faults on the quadrotor follower (uav_0, the Qball-X4).
+# The paper's experiments (Section 4): its heterogeneous formation, the Qball-X4 quadrotor (uav_0) and the Qbot2-F
+# ground robot (ugv_1) following the leader's square route, the quadrotor at 0.7 m; the first 15 s for forming up
+# (the paper's take-off); faults on the quadrotor. followers=("qball", "qball") flies two quadrotors instead.
 _PAPER_LEADER = LeaderRoute(waypoints=PAPER_ROUTE, speed=0.1, turn_rate=0.5, height=0.7, start_delay_s=15.0)
 PAPER_REAR_FAULT = FaultSpec(vehicle=0, motor="rear", kind="loss_of_effectiveness", onset_s=35.0, magnitude=0.9)
+_PAPER_FOLLOWERS = ("qball", "qbot")  # Fig. 9 and Fig. 15: the Qball-X4 and the Qbot2-F
 PAPER_RIGHT_FAULT = FaultSpec(vehicle=0, motor="right", kind="over_effectiveness", onset_s=49.0, magnitude=1.05)
 
 _LOOP = LeaderRoute(waypoints=PAPER_ROUTE, speed=0.2, turn_rate=0.8, height=0.7, loop=True)
@@ -246,6 +248,7 @@ SCENARIOS: dict[str, ScenarioConfig] = {
         leader=_PAPER_LEADER,
         # echelon right: from the paper's start positions neither follower crosses the other's path
         formation=Formation(offsets=((-0.3, -0.25), (-0.3, -0.75)), start_positions=((0.8, 0.45), (0.1, 1.0))),
+        followers=_PAPER_FOLLOWERS,
         faults=(PAPER_REAR_FAULT,),
         sensor_noise=SensorNoise(),
         episode_seconds=90.0,
@@ -253,6 +256,7 @@ SCENARIOS: dict[str, ScenarioConfig] = {
     "paper_dual_fault": ScenarioConfig(
         leader=_PAPER_LEADER,
         formation=Formation(offsets=((-0.3, 0.25), (-0.3, -0.25)), start_positions=((-0.4, 0.0), (-0.5, 0.7))),
+        followers=_PAPER_FOLLOWERS,
         faults=(PAPER_REAR_FAULT, PAPER_RIGHT_FAULT),
         sensor_noise=SensorNoise(),
         episode_seconds=90.0,

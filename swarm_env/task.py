@@ -102,6 +102,10 @@ def ground_obs_names(oracle: bool = False) -> tuple[str, ...]:
     return tuple(n for n, _ in _GROUND_ROW + (_GROUND_ORACLE if oracle else ()))
 
 
+GROUND_OBS_NAMES: tuple[str, ...] = ground_obs_names()
+"""Names of a ground robot's observation entries (without the oracle block), in order."""
+
+
 def ground_obs_index(oracle: bool = False) -> np.ndarray:
     """The entries of the full observation row (:data:`OBS_NAMES`) a ground robot's observation holds, in
     :func:`ground_obs_names`' order."""

@@ -59,43 +59,57 @@ __all__ = ["SwarmVecEnv", "SwarmVectorEnv", "vec_env", "vector_env"]
 
 
 @nb.njit(cache=True)
-def _motor_commands(actions, active, hover, fmax, out):
-    """Motors-mode actions (E * N, 4) -> thrust commands ``out`` (E, N, 4) [N], exactly as the ParallelEnv maps them
-    (clip to [-1, 1], ``F = (a + 1) / 2 F_max``); slots not ``active`` (crashed earlier) get the hover thrust."""
+def _motor_commands(actions, active, start, ground, wheel_max, fmax, out):
+    """Motors-mode actions (E * N, 4) -> commands ``out`` (E, N, 4), exactly as the ParallelEnv maps them: thrusts
+    [N] (clip to [-1, 1], ``F = (a + 1) / 2 F_max``); a ground robot (``ground[n]``) its wheel speeds [rad/s]
+    ``clip(a, -1, 1) w_wheel_max`` from entries 0-1; slots not ``active`` (crashed earlier) get the initial
+    command ``start`` (N, 4) (hover; wheels at rest)."""
     E, N = active.shape
     half = 0.5 * fmax
     for e in range(E):
         for n in range(N):
             i = e * N + n
-            if active[e, n]:
+            if not active[e, n]:
+                for k in range(4):
+                    out[e, n, k] = start[n, k]
+            elif ground[n]:
+                for k in range(4):
+                    a = min(max(np.float64(actions[i, k]), -1.0), 1.0)
+                    out[e, n, k] = a * wheel_max if k < 2 else 0.0
+            else:
                 for k in range(4):
                     a = np.float64(actions[i, k])
                     a = min(max(a, -1.0), 1.0)
                     out[e, n, k] = (a + 1.0) * half
-            else:
-                for k in range(4):
-                    out[e, n, k] = hover
 
 
 @nb.njit(cache=True)
-def _residual_commands(actions, base, active, hover, fmax, scale, out):
-    """Residual-mode actions (E * N, 4) over the base policy's actions ``base`` (E * N, 4) -> thrust commands
-    ``out`` (E, N, 4) [N], exactly as the ParallelEnv maps them: ``clip(F_base + clip(a, -1, 1) scale F_max, 0,
-    F_max)`` with ``F_base = (clip(a_base, -1, 1) + 1) / 2 F_max``; inactive slots get the hover thrust."""
+def _residual_commands(actions, base, active, start, ground, wheel_max, fmax, scale, out):
+    """Residual-mode actions (E * N, 4) over the base policy's actions ``base`` (E * N, 4) -> commands ``out``
+    (E, N, 4), exactly as the ParallelEnv maps them: ``clip(F_base + clip(a, -1, 1) scale F_max, 0, F_max)`` with
+    ``F_base = (clip(a_base, -1, 1) + 1) / 2 F_max``; a ground robot's wheels ``clip(w_base + clip(a, -1, 1) scale
+    w_wheel_max, -w_wheel_max, w_wheel_max)`` with ``w_base = clip(a_base, -1, 1) w_wheel_max``; inactive slots get
+    the initial command ``start``."""
     E, N = active.shape
     half = 0.5 * fmax
     step = scale * fmax
     for e in range(E):
         for n in range(N):
             i = e * N + n
-            if active[e, n]:
+            if not active[e, n]:
+                for k in range(4):
+                    out[e, n, k] = start[n, k]
+            elif ground[n]:
+                for k in range(4):
+                    a = min(max(np.float64(actions[i, k]), -1.0), 1.0)
+                    b = min(max(np.float64(base[i, k]), -1.0), 1.0) * wheel_max
+                    w = min(max(b + a * scale * wheel_max, -wheel_max), wheel_max)
+                    out[e, n, k] = w if k < 2 else 0.0
+            else:
                 for k in range(4):
                     a = min(max(np.float64(actions[i, k]), -1.0), 1.0)
                     b = (min(max(np.float64(base[i, k]), -1.0), 1.0) + 1.0) * half
                     out[e, n, k] = min(max(b + a * step, 0.0), fmax)
-            else:
-                for k in range(4):
-                    out[e, n, k] = hover
 
 
 class SlotOutputs(NamedTuple):
@@ -166,6 +180,8 @@ class _Batched(RenderedFace):
         self._single_obs_space = observation_box(self.obs_dim)
         self._single_act_space = action_box()
         self._cmd_buf = np.zeros((self.sim.num_envs, self.num_followers, len(MOTOR_NAMES)))
+        self._start_cmd = self.sim.initial_command
+        self.follower_types = config.follower_types
         self._has_reset = False
         self._base = None
         self._residual_scale = float(config.residual_scale)
@@ -191,15 +207,16 @@ class _Batched(RenderedFace):
         """Thrust commands of this step into ``self._cmd_buf`` from the actions ``a`` (slots, 4), the slots'
         current observations ``obs`` (slots, D) (for the base policy) and the acting slots ``active`` (E, N)."""
         task = self.task
+        start, ground, wmax = self._start_cmd, task.ground, task.wheel_max
         if self._base is None:
-            _motor_commands(a, active, task.hover, task.fmax, self._cmd_buf)
+            _motor_commands(a, active, start, ground, wmax, task.fmax, self._cmd_buf)
             return
         truth = None
         if getattr(self._base, "privileged", False):
             f = self.sim.fault_state()
             truth = {k: f[k].reshape(-1, len(MOTOR_NAMES)) for k in ("effectiveness", "bias")}
         base = self._base.act_array(obs, truth=truth)
-        _residual_commands(a, base, active, task.hover, task.fmax, self._residual_scale, self._cmd_buf)
+        _residual_commands(a, base, active, start, ground, wmax, task.fmax, self._residual_scale, self._cmd_buf)
 
     def _actions(self, actions, slots: int, used: np.ndarray) -> np.ndarray:
         """The step's actions as a real (slots, 4) array; a NaN or inf raises :class:`ActionError` naming the slot,
@@ -274,6 +291,14 @@ class SwarmVecEnv(_Batched, VecEnv):
     ``get_attr(name, indices)`` returns ``[getattr(self, name)] * len(indices)``, ``set_attr`` sets the attribute
     once, ``env_method`` calls the method once and repeats its result per index. ``env_is_wrapped`` is False for
     every slot. ``render()`` returns an rgb_array of env 0.
+
+    Mixed formations (``followers`` with ``"qbot"`` ground robots, :mod:`swarm_env.ground`): every slot keeps the
+    one layout (SB3 takes one space for all slots), the full observation row and four action entries. A ground
+    robot's slot commands its wheels with action entries 0-1 (``w_c = clip(a, -1, 1) w_wheel_max``) and ignores
+    entries 2-3; its observation row holds its own readings under the same names (level, ``z = 0``, ``e_h = 0``,
+    its wheels' previous commands, normalised, in ``cmd_rear`` and ``cmd_front``, 0 in the other two).
+    ``venv.ground_slots`` (E * N,) bool says which slots are ground robots, ``venv.follower_types`` the type of
+    each follower. The ParallelEnv gives a ground robot its own spaces (``parallel_env``).
     """
 
     @_deprecation.legacy_positional("num_envs", "render_mode", "threads", "base_policy", "stagger_resets")
@@ -300,6 +325,7 @@ class SwarmVecEnv(_Batched, VecEnv):
         E, N = self.sim.num_envs, self.num_followers
         self.num_sim_envs = E
         self.num_slots = E * N
+        self.ground_slots = np.tile(config.ground_followers, E)
         self._active = np.zeros((E, N), dtype=bool)
         self._frozen = np.zeros(E * N, dtype=bool)
         self._obs_buf = np.zeros((E, N, self.obs_dim), dtype=np.float32)

@@ -23,9 +23,13 @@ def run(*args, cwd=None):
 def test_paper_figures(tmp_path):
     tr = rollout("smo_ftc", "paper_dual_fault", seed=0, episode_seconds=55.0)
     # the trace holds the simulator's state (the attitude as a quaternion); the attitude figures plot its Euler
-    # angles, which the faulty follower's references lead within a few degrees
+    # angles, which the faulty follower's references lead within a few degrees once the first step's reference jump
+    # (towards its slot from the paper's start position) has been followed
     assert tr.state.shape[1:] == (2, len(STATE_NAMES)) and tr.euler.shape == (*tr.state.shape[:2], 3)
-    assert np.nanmax(np.abs(tr.euler[:, 0, :2] - tr.y_ref[:, 0, 1:3])) < np.radians(8.0)
+    lead = np.abs(tr.euler[:, 0, :2] - tr.y_ref[:, 0, 1:3])
+    assert np.nanmax(lead[tr.time >= 0.5]) < np.radians(8.0) and np.nanmax(lead) < np.radians(12.0)
+    # the Qbot2-F (ugv_1) beside it: on the ground, level, its references none (the PI law drives its wheels)
+    assert tr.agents == ["uav_0", "ugv_1"] and np.all(tr.state[:, 1, 2] == 0.0) and np.isnan(tr.y_ref[:, 1]).all()
     paths = figures(tr, tmp_path, "dual")
     assert [p.name for p in paths] == [f"dual_{f}.png" for f in FIGURES]
     assert all(p.stat().st_size > 10_000 for p in paths)

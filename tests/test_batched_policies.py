@@ -169,7 +169,7 @@ def test_slot_state_lists_every_per_slot_array(name):
     pol = agents.make(name, vec)
     for holder in (pol, *pol._components()):
         per_slot = {k for k, v in vars(holder).items() if isinstance(v, np.ndarray) and v.ndim and v.shape[0] == 7}
-        per_slot -= {"_all_slots"}
+        per_slot -= {"_all_slots", "_ground_slot"}  # constants: the slots, which are ground robots
         assert per_slot == set(holder.slot_state), (type(holder).__name__, per_slot ^ set(holder.slot_state))
 
 

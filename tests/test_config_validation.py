@@ -26,6 +26,7 @@ from swarm_env import (
     LeaderRoute,
     Limits,
     ParamUncertainty,
+    QbotParams,
     QuadParams,
     RewardWeights,
     ScenarioConfig,
@@ -47,6 +48,7 @@ NESTED = {
     LeaderRoute: ("leader", BASE.leader),
     Formation: ("formation", BASE.formation),
     Limits: ("limits", BASE.limits),
+    QbotParams: ("qbot", BASE.qbot),
     Turbulence: ("turbulence", BASE.turbulence),
     SensorNoise: ("sensor_noise", BASE.sensor_noise),
     ParamUncertainty: ("param_uncertainty", BASE.param_uncertainty),
@@ -163,6 +165,7 @@ def field_and_value(draw):
 NEAR = [0.5, 0.8, 0.95, 1.05, 1.25, 2.0]
 CHOICES = {
     (ScenarioConfig, "action_mode"): ["motors", "residual"],
+    (ScenarioConfig, "followers"): [None, ("qball", "qball"), ("qball", "qbot"), ["qball", "qbot"]],
     (Formation, "shape"): ["vee", "line", "column", "grid"],
     (FaultSpec, "kind"): ["loss_of_effectiveness", "stuck", "float", "hard_over"],
     (FaultSpec, "motor"): [0, 3, np.int64(2), "front", "u4"],

@@ -37,7 +37,11 @@ CHECK_SCENARIOS = ["nominal", "paper_single_fault", "random_faults", "severe_fau
 
 
 def hover(env) -> dict:
-    return {a: np.full(4, HOVER_ACTION, dtype=np.float32) for a in env.agents}
+    """Hover for the quadrotors; a ground robot (ugv_*) stands still."""
+    return {
+        a: np.zeros(2, np.float32) if a.startswith("ugv") else np.full(4, HOVER_ACTION, dtype=np.float32)
+        for a in env.agents
+    }
 
 
 def test_scenarios_are_the_documented_ones():
@@ -99,7 +103,7 @@ def test_residual_mode_seed_test_and_pickling():
     parallel_seed_test(lambda: agents.residual_env("paper_single_fault"))
     env = agents.residual_env("paper_single_fault")
     env.reset(seed=0)
-    zero = {a: np.zeros(4, np.float32) for a in env.agents}
+    zero = {a: np.zeros(env.action_space(a).shape, np.float32) for a in env.agents}
     for _ in range(10):
         env.step(zero)
     clone = pickle.loads(pickle.dumps(env))
@@ -236,7 +240,7 @@ def test_info_reports_the_true_fault():
     for _ in range(5):
         _, _, _, _, infos = env.step(hover(env))
     np.testing.assert_allclose(infos["uav_0"]["fault_effectiveness"], [0.9, 1, 1, 1])
-    assert infos["uav_1"]["fault_kind"].tolist() == [0] * 4
+    assert infos["ugv_1"]["fault_kind"].tolist() == [0] * 4
     assert infos["uav_0"]["time_s"] == pytest.approx(0.1)
     # flat and numeric (tensor libraries stack them), with the names a call away
     for value in infos["uav_0"].values():

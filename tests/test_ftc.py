@@ -444,7 +444,10 @@ def test_boundary_layer_correction_on_the_quadrotor_observer():
     for correct in (False, True):
         # (the onset after the observer's 1-4 s take-off trim: a fault inside it is partly taken for an offset)
         env = swarm_env.parallel_env(
-            "paper_single_fault", faults=(FaultSpec(0, "rear", "loss_of_effectiveness", 5.0, 0.9),), sensor_noise=None
+            "paper_single_fault",
+            faults=(FaultSpec(0, "rear", "loss_of_effectiveness", 5.0, 0.9),),
+            sensor_noise=None,
+            followers=("qball", "qball"),  # the quadrotor observer on both rows
         )
         pol = agents.make("nominal", env)
         obs_ = QuadReducedOrderSMO(P, 0.02, correct_boundary_layer=correct)
@@ -469,7 +472,7 @@ def test_paper_single_fault_estimate_isolation_height_and_formation():
     det = np.array([row["uav_0"]["diag"]["fault_detected"] for row in log])
     eh = np.array([row["uav_0"]["info"]["formation_error"][2] for row in log])
     ef = np.array([np.hypot(*row["uav_0"]["info"]["formation_error"][:2]) for row in log])
-    assert len(t) == 4500 and all(log[-1][a]["info"]["status"] == 0 for a in ("uav_0", "uav_1"))
+    assert len(t) == 4500 and all(log[-1][a]["info"]["status"] == 0 for a in ("uav_0", "ugv_1"))
     assert np.abs(lam[t >= 37.0, 0] - 0.9).max() < 0.03  # within 0.03 of 0.9 by 2 s after onset
     assert np.abs(lam[t >= 1.0, 1:] - 1.0).max() < 0.035  # healthy motors stay within 0.035 of 1 (0.12 s filter)
     assert not det[t < 35.0].any() and det[t >= 36.0, 0].all() and not det[:, 1:].any()  # isolated, no false alarm
@@ -490,7 +493,7 @@ def test_paper_dual_fault_both_faults_estimated_the_loss_isolated():
     # compensated; the nominal cascade's integral action absorbs it (docs/observer.md)
     assert det[t >= 36.0, 0].all() and det[t >= 70.0, 3].mean() < 0.1
     assert not det[t < 49.0, 3].any() and not det[:, 1].any() and not det[:, 2].any()
-    assert all(log[-1][a]["info"]["status"] == 0 for a in ("uav_0", "uav_1"))
+    assert all(log[-1][a]["info"]["status"] == 0 for a in ("uav_0", "ugv_1"))
 
 
 def _post_fault_errors(policy: str, seed: int):
@@ -558,18 +561,22 @@ def test_residual_action_mode_with_zero_action_flies_the_reference_policy():
     o1, _ = env.reset(seed=5)
     o2, _ = ref_env.reset(seed=5)
     ref.reset(seed=5)
+    def zero(value=0.0):
+        return {a: np.full(env.action_space(a).shape, value, np.float32) for a in env.agents}
+
     for _ in range(2000):
-        np.testing.assert_allclose(np.stack(list(o1.values())), np.stack(list(o2.values())), atol=1e-5)
-        o1, *_ = env.step({a: np.zeros(4, np.float32) for a in env.agents})
+        for a in o1:
+            np.testing.assert_allclose(o1[a], o2[a], atol=1e-5)
+        o1, *_ = env.step(zero())
         o2, *_ = ref_env.step(ref.act(o2))
         if not env.agents:
             break
     assert env.sim.time[0] == pytest.approx(40.0)
     # a residual moves the command by at most residual_scale * F_max
     env.reset(seed=5)
-    _, _, _, _, i_zero = env.step({a: np.zeros(4, np.float32) for a in env.agents})
+    _, _, _, _, i_zero = env.step(zero())
     env.reset(seed=5)
-    _, _, _, _, i_push = env.step({a: np.ones(4, np.float32) for a in env.agents})
+    _, _, _, _, i_push = env.step(zero(1.0))
     delta = i_push["uav_0"]["thrust_command"] - i_zero["uav_0"]["thrust_command"]
     assert np.all(delta <= 0.2 * P.max_thrust + 1e-9) and np.all(delta > 0)
 

@@ -463,7 +463,8 @@ def test_residual_run_loads_as_one_policy_on_a_motors_env(runs):
     o2, _ = res_env.reset(seed=2)
     composed.reset(seed=2)
     for _ in range(100):
-        np.testing.assert_allclose(np.stack(list(o1.values())), np.stack(list(o2.values())), atol=2e-4)
+        for a in o1:
+            np.testing.assert_allclose(o1[a], o2[a], atol=2e-4)
         o1, *_ = motors.step(composed.act(o1))
         o2, *_ = res_env.step(correction.act(o2))
 
