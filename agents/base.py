@@ -96,7 +96,9 @@ class Policy:
         self._all_slots = np.arange(self.num_slots, dtype=np.int64)
         self._ground_slot = ground[self._all_slots % ground.size]
         self._ground_law = (
-            GroundFormationLaw(unwrapped.config.qbot, self.d, self.dt, ground_gains) if self._ground_slot.any() else None
+            GroundFormationLaw(unwrapped.config.qbot, self.d, self.dt, ground_gains)
+            if self._ground_slot.any()
+            else None
         )
         self._ground_obs = ground_obs_index(unwrapped.config.oracle_observations)
         # big batches run the per-slot kernels in chunks on the simulator's worker pool, as the simulator does

@@ -19,9 +19,9 @@ from dataclasses import dataclass
 import numba as nb
 import numpy as np
 
-from swarm_env.task import obs_names
 from swarm_env._validate import check_real
 from swarm_env.ground import QbotParams
+from swarm_env.task import obs_names
 
 from .errors import DesignError
 from .outer_loop import formation_law_one

@@ -64,6 +64,10 @@ def main(argv: list[str] | None = None) -> dict:
 
         paths = reproduce(args.out / "paper", seed=args.seed, split=args.split)
         print(f"wrote {len(paths)} figures (paper Fig. 4-15, smo_ftc vs nominal) to {args.out / 'paper'}")
+    from .paper import ground_follower_lines
+
+    for line in ground_follower_lines(args.seed, args.split):
+        print(line)
     print(f"wrote {args.out}/summary.md, summary.csv, episodes/, figures/, run.json")
     return table
 

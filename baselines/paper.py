@@ -147,6 +147,21 @@ def ground_follower_effect(scenario: str, seed: int = 0, split=DEFAULT_SPLIT, po
     return out
 
 
+def ground_follower_lines(seed: int, split) -> list[str]:
+    """The paper's claim that the quadrotor's failure leaves the Qbot2-F's tracking unaffected, measured: per paper
+    experiment, the ground follower's formation RMSE after the first onset with and without the quadrotor's faults
+    (``baselines.paper.ground_follower_effect``, episode 0 of the benchmark's split, smo_ftc)."""
+    lines = []
+    for scenario in EXPERIMENTS:
+        for agent, (with_fault, without) in ground_follower_effect(scenario, seed, split).items():
+            lines.append(
+                f"{scenario}: {agent} (Qbot2-F) formation RMSE after the first onset {100 * with_fault:.2f} cm with "
+                f"the Qball-X4's faults, {100 * without:.2f} cm without (paper: the UAV's failure does not affect "
+                f"the Qbot2-F's tracking)"
+            )
+    return lines
+
+
 def reproduce(out: Path, seed: int = 0, split=DEFAULT_SPLIT) -> list[Path]:
     """Fly both experiments with ``smo_ftc`` (and ``nominal`` for comparison) and write all figures to ``out``:
     episode 0 of ``split`` under ``seed`` (default the test split, the benchmark's episode 0; ``None``, the plain
@@ -170,12 +185,8 @@ def main(argv: list[str] | None = None) -> None:
         ap.error(f"argument --seed: a split's seed is at most {MAX_SEED}, got {args.seed}")
     for p in reproduce(args.out, args.seed, args.split):
         print(f"wrote {p}")
-    for scenario in EXPERIMENTS:
-        for agent, (with_fault, without) in ground_follower_effect(scenario, args.seed, args.split).items():
-            print(
-                f"{scenario}: {agent} (Qbot2-F) formation RMSE after the first onset {100 * with_fault:.2f} cm with the "
-                f"quadrotor's faults, {100 * without:.2f} cm without"
-            )
+    for line in ground_follower_lines(args.seed, args.split):
+        print(line)
 
 
 if __name__ == "__main__":

@@ -34,7 +34,7 @@ from .disturbances import ParamUncertainty, SensorNoise, Turbulence
 from .errors import ConfigError, UnknownConfigKeyError, unknown_keys_message
 from .faults import FaultProcess, FaultSpec, normalize_faults
 from .formation import Formation
-from .ground import FOLLOWER_TYPES, WHEEL_FAULT_KINDS, WHEEL_NAMES, QbotParams
+from .ground import FOLLOWER_TYPES, WHEEL_FAULT_KINDS, WHEEL_NAMES, QbotParams, agent_names
 from .leader import LeaderRoute
 from .params import QuadParams
 
@@ -322,21 +322,22 @@ class SimConfig:
             )
             raise ConfigError(
                 f"{owner}: {out.size} of {n} followers start outside the arena |x|, |y| < {arena:g} m (starts from "
-                f"{where}{wj}): {_list_followers(out, xy)}; {fix}"
+                f"{where}{wj}): {_list_followers(out, xy, agent_names(self.follower_types))}; {fix}"
             )
         dcol = lim.collision_distance
         if dcol <= 0:
             return
+        names = agent_names(self.follower_types)
         shrink = 2.0 * math.sqrt(2.0) * jitter
         too_close = []
         tree = cKDTree(xy)
         for i, j in sorted(tree.query_pairs(dcol + shrink)):
             dist = float(np.hypot(*(xy[i] - xy[j])))
             if dist - shrink < dcol:
-                too_close.append(f"uav_{i} at {_xy(xy[i])} and uav_{j} at {_xy(xy[j])} are {dist:.3g} m apart")
+                too_close.append(f"{names[i]} at {_xy(xy[i])} and {names[j]} at {_xy(xy[j])} are {dist:.3g} m apart")
         to_leader = np.hypot(*(xy - lxy).T)
         for i in np.flatnonzero(to_leader - shrink / 2.0 < dcol):
-            too_close.append(f"uav_{i} at {_xy(xy[i])} is {to_leader[i]:.3g} m from the leader's start {_xy(lxy)}")
+            too_close.append(f"{names[i]} at {_xy(xy[i])} is {to_leader[i]:.3g} m from the leader's start {_xy(lxy)}")
         if too_close:
             worst = (
                 f" (with start_jitter = {jitter:g} m two followers may start {shrink:.3g} m closer, a follower and "
@@ -403,8 +404,8 @@ def _xy(p) -> str:
     return f"({p[0]:.3g}, {p[1]:.3g})"
 
 
-def _list_followers(idx, xy, limit: int = 5) -> str:
-    shown = ", ".join(f"uav_{i} at {_xy(xy[i])}" for i in idx[:limit])
+def _list_followers(idx, xy, names, limit: int = 5) -> str:
+    shown = ", ".join(f"{names[i]} at {_xy(xy[i])}" for i in idx[:limit])
     return shown + (f" and {len(idx) - limit} more" if len(idx) > limit else "")
 
 

@@ -1382,8 +1382,11 @@ class SwarmSim:
                 f"state contains a non-finite value {state[tuple(bad)]} at env {ids[bad[0]]}, follower {bad[1]}, "
                 f"entry {bad[2]}; pass finite values"
             )
-        if (state[..., ROTOR_SPEEDS] < 0.0).any():
-            bad = np.argwhere(state[..., ROTOR_SPEEDS] < 0.0)[0]
+        # rotor speeds are >= 0; a ground robot's wheels (entries 13-14) turn either way
+        spinning = state[..., ROTOR_SPEEDS] < 0.0
+        spinning[:, self._start_ground] = False
+        if spinning.any():
+            bad = np.argwhere(spinning)[0]
             raise ArgumentError(
                 f"state's rotor speed w{bad[2] + 1} (entry {S_ROTOR + bad[2]}) at env {ids[bad[0]]}, follower "
                 f"{bad[1]} is {state[bad[0], bad[1], S_ROTOR + bad[2]]:g} rad/s; rotor speeds are >= 0 (rotors spin "

@@ -361,7 +361,9 @@ class SwarmParallelEnv(RenderedFace, ParallelEnv):
             if kind:  # wheel speeds [rad/s]
                 wmax = self._wheel_max
                 if residual:
-                    cmd[idx, :width] = np.clip(base[idx, :width] + raw * (self.config.residual_scale * wmax), -wmax, wmax)
+                    cmd[idx, :width] = np.clip(
+                        base[idx, :width] + raw * (self.config.residual_scale * wmax), -wmax, wmax
+                    )
                 else:
                     cmd[idx, :width] = raw * wmax
             elif residual:

@@ -561,6 +561,7 @@ def test_residual_action_mode_with_zero_action_flies_the_reference_policy():
     o1, _ = env.reset(seed=5)
     o2, _ = ref_env.reset(seed=5)
     ref.reset(seed=5)
+
     def zero(value=0.0):
         return {a: np.full(env.action_space(a).shape, value, np.float32) for a in env.agents}
 

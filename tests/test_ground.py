@@ -51,7 +51,9 @@ def test_unicycle_kernel_follows_eq18_and_first_order_wheels():
     t = sim.control_dt
     s = sim.state[0, 1]
     lag = 1.0 - math.exp(-t / q.wheel_time_constant)
-    assert s[S_ROTOR] == pytest.approx(wl * lag, rel=1e-8) and s[S_ROTOR + 1] == pytest.approx(wr * lag, rel=1e-8)  # RK4
+    assert s[S_ROTOR] == pytest.approx(wl * lag, rel=1e-8) and s[S_ROTOR + 1] == pytest.approx(
+        wr * lag, rel=1e-8
+    )  # RK4
     _drive(sim, (wl, wr), 499)  # 10 s: the wheels at their commands, Eq. 18's steady turn
     s = sim.state[0, 1]
     v = q.wheel_radius * (wl + wr) / 2
@@ -82,7 +84,9 @@ def test_base_limits_wheel_speed_and_turn_rate():
 @pytest.mark.parametrize("kind", ["loss_of_effectiveness", "stuck"])
 def test_wheel_faults_act_on_the_wheel_command(kind):
     onset = 0.9  # during the first command: a stuck wheel holds it
-    spec = FaultSpec(vehicle=1, motor="left_wheel", kind=kind, onset_s=onset, magnitude=0.5 if kind != "stuck" else None)
+    spec = FaultSpec(
+        vehicle=1, motor="left_wheel", kind=kind, onset_s=onset, magnitude=0.5 if kind != "stuck" else None
+    )
     sim = _sim(faults=(spec,))
     _drive(sim, (10.0, 10.0), 50)  # to the onset at 10 rad/s
     _drive(sim, (16.0, 16.0), 250)  # then 16 rad/s for 5 s

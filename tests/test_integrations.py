@@ -88,6 +88,36 @@ def test_supersuit_recipe_trains_sb3_ppo_unmodified(black_death):
     assert model.num_timesteps >= 400
 
 
+def test_supersuit_pads_the_mixed_formations_spaces_and_trains_sb3_ppo():
+    """The paper scenarios' Qball-X4 (4 motors, 33 observations) and Qbot2-F (2 wheels, 21): SuperSuit refuses
+    the mixed spaces with its own hint, and its padding wrappers (the documented recipe) make them one."""
+    ss = pytest.importorskip("supersuit")
+    from stable_baselines3 import PPO
+
+    env = swarm_env.parallel_env("paper_single_fault", crashed="freeze", episode_seconds=1.0)
+    with pytest.raises(AssertionError, match="pad_observations"):
+        ss.pettingzoo_env_to_vec_env_v1(env)
+    env = ss.pad_action_space_v0(ss.pad_observations_v0(env))
+    assert env.observation_space("ugv_1").shape == (swarm_env.OBS_DIM,) and env.action_space("ugv_1").shape == (4,)
+    venv = ss.concat_vec_envs_v1(ss.pettingzoo_env_to_vec_env_v1(env), 2, num_cpus=0, base_class="stable_baselines3")
+    model = PPO("MlpPolicy", venv, n_steps=64, batch_size=64, n_epochs=1, verbose=0)
+    model.learn(300)  # past episode ends: the wheels' actions come back cut to their own space (no ActionError)
+    assert model.num_timesteps >= 300
+
+
+@pytest.mark.filterwarnings("ignore:PettingZoo in TorchRL is tested using version")
+def test_torchrl_groups_the_mixed_formation_by_type():
+    torchrl_pz = pytest.importorskip("torchrl.envs.libs.pettingzoo")
+    env = torchrl_pz.PettingZooWrapper(
+        swarm_env.parallel_env("paper_single_fault", episode_seconds=1.0, crashed="freeze"), done_on_any=False
+    )
+    assert env.group_map == {"uav": ["uav_0"], "ugv": ["ugv_1"]}
+    td = env.rollout(60, break_when_any_done=False)
+    assert td["next", "uav", "observation"].shape == (60, 1, swarm_env.OBS_DIM)
+    assert td["next", "ugv", "observation"].shape == (60, 1, len(swarm_env.GROUND_OBS_NAMES))
+    assert td["ugv", "action"].shape == (60, 1, 2)
+
+
 @pytest.mark.filterwarnings("ignore:PettingZoo in TorchRL is tested using version")
 @pytest.mark.parametrize("crashed", ["remove", "freeze"])
 @pytest.mark.parametrize("done_on_any", [False, True])
