@@ -3,7 +3,9 @@
 ## Description
 
 A leader-follower formation of quadrotors (paper Section 2). The leader is scripted; the agents
-``uav_0 .. uav_{n-1}`` are the follower quadrotors. Each agent commands its four motors and must hold
+``uav_<i>`` are the follower quadrotors, ``ugv_<i>`` the Qbot 2 ground robots of a mixed formation
+(``followers=("qball", "qbot")``, :mod:`swarm_env.ground`; the paper scenarios fly one, ``ugv_1``: see "Ground
+robots" below). Each agent commands its four motors and must hold
 its formation slot ``(f*, l*)`` in the leader's frame (Eq. 19) at the leader's height while its motors
 may fail mid-flight (scenario-dependent: the paper's experiments, stochastic faults, wind, lossy
 links, large swarms). A thin adapter over :class:`~swarm_env.core.SwarmSim` with one env and the batched
@@ -50,6 +52,16 @@ index name                              unit   meaning
 30-33 oracle_lambda_rear .. _right      1      (oracle only) true effectiveness of each motor
 34-37 oracle_bias_rear .. _right        N      (oracle only) true bias of each motor
 ===== ================================= ====== =====================================================
+
+## Ground robots
+
+A ``ugv_<i>`` agent acts on its two wheels, ``Box(-1, 1, (2,), float32)`` (left, right): the wheel-speed command
+``w_c = a V_max / R`` [rad/s], clipped; its observation is ``Box(-inf, inf, (21,), float32)``, the entries of the
+row above that apply to a level vehicle on the ground (:data:`~swarm_env.task.GROUND_OBS_NAMES`: position and
+velocity in the plane, heading and turn rate, ``e_f, e_l``, the leader's message, its previous wheel commands, its
+slot); its reward has no height or tilt term and its effort terms are over its wheels, as fractions of the wheel
+limit. Its infos have the same keys (the wheels in the first two motor entries; ``thrust_command`` holds its wheel
+commands [rad/s]).
 
 ## Rewards
 

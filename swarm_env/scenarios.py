@@ -51,6 +51,10 @@ class RewardWeights:
       :meth:`linear` for the original weights), minus ``crash``/``collision`` on the crash step. Its per-step
       reward turns negative in drifting flight, which taught early policies to crash.
 
+    A ground robot (``SimConfig.followers``) has ``e_h = 0`` and no tilt, and its effort terms are over its two
+    wheels' speed commands as fractions of their limit: ``mean((w_c / w_max)^2)`` and
+    ``mean(((w_c - w_c,prev) / w_max)^2)``.
+
     Units: ``formation_scale`` and ``height_scale`` [m], ``tilt_scale`` [rad] (the error that costs
     ``exp(-1)`` of the step's reward with a unit weight); the effort terms are fractions of ``F_max``.
 
