@@ -429,6 +429,11 @@ def main(argv: list[str] | None = None) -> Path:
     elif args.action_mode == "motors" and cfg["init"]["motors_at_hover"]:
         p = swarm_scenario(args.scenario, cfg["env"]).vehicle
         center_initial_action(model, args.algo, 2.0 * p.hover_thrust / p.max_thrust - 1.0)
+    elif args.action_mode == "residual" and args.algo != "ppo" and cfg["init"].get("residual_at_zero", False):
+        # SAC's and TD3's actors start with SB3's default output layer (corrections of several tenths of the range);
+        # PPO's action net starts at a zero bias with weights of gain 0.01 already. A run saved before the key
+        # existed was not centred: False
+        center_initial_action(model, args.algo, 0.0)
     command = " ".join([sys.executable, "-m", "baselines.train", *(argv if argv is not None else sys.argv[1:])])
     if args.saved is None:
         scenario = swarm_scenario(args.scenario, cfg["env"])

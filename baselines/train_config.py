@@ -119,7 +119,7 @@ POLICY_KWARGS = {
 }
 SECTIONS = {
     "normalize": {"norm_obs": FLAG, "norm_reward": FLAG, "clip_obs": POSITIVE, "gamma": UNIT},
-    "init": {"motors_at_hover": FLAG},
+    "init": {"motors_at_hover": FLAG, "residual_at_zero": FLAG},
     "vec": {"stagger_resets": FLAG},
     "features": {"version": ("features",)},
 }

@@ -419,6 +419,40 @@ def test_eval_progress_is_the_task_metrics_on_held_out_seeds(runs):
     assert cfg["splits"]["validation"] == {"split": "validation", "seed": 3, "episodes": 1}
 
 
+@pytest.mark.parametrize("algo", ["sac", "td3"])
+def test_off_policy_residuals_start_at_a_zero_correction(runs, tmp_path, algo):
+    """--timesteps below learning_starts: the saved actor is the initial one; in residual mode its actions on real
+    observations are within 1 % of the residual range of zero, so the first rollouts fly the base policy."""
+    run = tmp_path / algo
+    train(
+        "--algo",
+        algo,
+        "--scenario",
+        "nominal",
+        "--action-mode",
+        "residual",
+        "--base",
+        "pid",
+        "--timesteps",
+        "1",
+        "--num-envs",
+        "2",
+        "--out",
+        str(run),
+        "--config",
+        str(runs["ppo"].parent / "tiny.toml"),
+        "--eval-freq",
+        "100000",
+    )
+    env = agents.residual_env("nominal", base="pid")
+    obs, _ = env.reset(seed=0)
+    policy = agents.load(run, env)
+    for _ in range(20):
+        act = policy.act(obs)
+        assert max(float(np.abs(a).max()) for a in act.values()) < 0.01
+        obs, *_ = env.step(act)
+
+
 def test_initial_policy_hovers_in_motors_mode(runs, tmp_path):
     """--timesteps below one rollout: the saved policy is the initial one, its mean action the hover command."""
     run = tmp_path / "init"
