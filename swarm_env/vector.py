@@ -49,9 +49,9 @@ from ._faces import (
     single_follower,
 )
 from ._validate import check_bool
-from .core import SwarmSim
+from .core import LEADER_NAMES, SwarmSim
 from .errors import ArgumentError, ConfigError, NotResetError
-from .params import MOTOR_NAMES
+from .params import MOTOR_NAMES, STATE_DIM
 from .scenarios import ScenarioConfig, make_scenario
 from .task import TaskLayer, obs_names
 
@@ -185,6 +185,21 @@ class _Batched(RenderedFace):
         self._has_reset = False
         self._base = None
         self._residual_scale = float(config.residual_scale)
+
+    @property
+    def state_space(self) -> gymnasium.spaces.Box:
+        """The space of one env's global state (:meth:`global_state`): ``(STATE_DIM N + 9,)`` float32."""
+        return observation_box(STATE_DIM * self.num_followers + len(LEADER_NAMES))
+
+    def global_state(self) -> np.ndarray:
+        """The global true state of every env, (E, STATE_DIM N + 9) float32: each env's followers' true states
+        (``STATE_NAMES``, follower by follower), then its leader's ``LEADER_NAMES``; for centralised critics (row
+        ``e`` is what ``parallel_env().state()`` returns for the same episode). Privileged: ground truth, for the
+        critic only. Slot ``e * N + n`` belongs to row ``e``."""
+        if not self._has_reset:
+            raise NotResetError("global_state() called before reset(); call reset() first")
+        E = self.sim.num_envs
+        return np.concatenate([self.sim.state.reshape(E, -1), self.sim.leader_state], axis=1).astype(np.float32)
 
     def _attach_base(self, base_policy) -> None:
         """The residual mode's base policy (built by a factory with this env once its spaces exist)."""

@@ -399,3 +399,26 @@ def test_vector_factories_take_the_scenario_then_keywords():
         assert swarm_env.SwarmVectorEnv(swarm_env.make_scenario("nominal"), 2).num_envs == 2
     with pytest.raises(TypeError, match="positional"):
         swarm_env.vector_env("nominal", 3)
+
+
+def test_global_state_per_env_for_centralised_critics():
+    """Row e of venv.global_state() is env e's ParallelEnv.state() of the same episode (followers' true states,
+    then the leader's), in the space venv.state_space."""
+    venv = swarm_env.vec_env("random_faults", num_envs=3)
+    with pytest.raises(swarm_env.NotResetError):
+        venv.global_state()
+    venv.seed(11)
+    venv.reset()
+    envs = [swarm_env.parallel_env("random_faults") for _ in range(3)]
+    for k, env in enumerate(envs):
+        env.reset(seed=11 + k)
+    rng = np.random.default_rng(0)
+    for _ in range(25):
+        act = rng.uniform(-0.2, 0.4, (6, 4)).astype(np.float32)
+        venv.step(act)
+        for k, env in enumerate(envs):
+            env.step({a: act[2 * k + i] for i, a in enumerate(env.possible_agents) if a in env.agents})
+    g = venv.global_state()
+    assert g.shape == (3, *venv.state_space.shape) and g.dtype == np.float32
+    for k, env in enumerate(envs):
+        np.testing.assert_array_equal(g[k], env.state())
