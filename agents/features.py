@@ -42,6 +42,20 @@ a network does not have to learn the frame changes and the rotating slot from sa
 (in ``v2`` the oracle entries follow entry 35). In formation during one of the leader's in-place turns the
 vehicle must move at ``w_L k x (p - p_L)``: entries 33-34 are zero there, while ``v_fwd, v_lat`` are not.
 
+Version ``"v3"`` (43 entries) appends the nearest swarm-mate, what the reference's separation filter reads from the
+other followers' observations (a policy acting on a swarm sees them all: ``act_array`` on an env's slots, ``act``
+on a ParallelEnv's agents). With ``d`` the distance to the nearest other follower of the same env and the proximity
+weight ``w = max(0, 1 - d / NEIGHBOUR_RANGE)`` (1 at contact, 0 beyond 1.5 m or without a swarm-mate):
+
+====== ==================================== ===================================================================
+36-38  near_dx, near_dy, near_dz            ``w (p_j - p)``, in the vehicle's yaw frame (z down) [m]
+39-41  near_dvx, near_dvy, near_dvz         ``w (v_j - v)``, in the vehicle's yaw frame [m/s]
+42     near_weight                          ``w``
+====== ==================================== ===================================================================
+
+Which rows are swarm-mates is given by ``groups`` (one env id per row: the followers of one env); without it (one
+row alone, e.g. a terminal observation) the block is 0, as for a follower far from the others.
+
 A learned policy records its feature version in its run's ``config.json``; ``agents.load`` applies the same map.
 """
 
@@ -54,13 +68,15 @@ from swarm_env.errors import ConfigError
 
 VERSION = "v2"
 """The version new runs use (``baselines/configs/train.toml``)."""
-VERSIONS = {"v1": 31, "v2": 36}
+VERSIONS = {"v1": 31, "v2": 36, "v3": 43}
 """Every version :func:`features` computes, with its length before the oracle entries."""
 FEATURE_DIM = VERSIONS["v1"]
 _P, _V, _A, _W, _E = (OBS_LAYOUT[k].start for k in ("position", "velocity", "attitude", "rates", "formation_error"))
 _LP, _LV, _LH = (OBS_LAYOUT[k].start for k in ("leader_position", "leader_velocity", "leader_heading"))
 _LW, _LS, _AGE = (OBS_LAYOUT[k].start for k in ("leader_turn_rate", "leader_speed", "leader_age"))
 _CMD, _SLOT = OBS_LAYOUT["prev_command"].start, OBS_LAYOUT["slot"].start
+NEIGHBOUR_RANGE = 1.5
+"""Distance [m] beyond which a swarm-mate leaves the ``v3`` neighbour block (its proximity weight is 0)."""
 
 
 def _check(version: str) -> int:
@@ -85,9 +101,10 @@ def feature_dim(obs_dim: int, version: str = "v1") -> int:
     return _check(version) + (obs_dim - OBS_DIM)
 
 
-def features(obs: np.ndarray, version: str = "v1") -> np.ndarray:
+def features(obs: np.ndarray, version: str = "v1", groups: np.ndarray | None = None) -> np.ndarray:
     """Features (k, :func:`feature_dim`) float32 of observations ``obs`` (k, D) in ``version`` (default ``"v1"``,
-    as for :func:`feature_dim`); see the module docstring. An unknown version raises ConfigError."""
+    as for :func:`feature_dim`); see the module docstring. ``groups`` (k,) ints: the env of each row (``v3``'s
+    swarm-mates; rows of one env are swarm-mates). An unknown version raises ConfigError."""
     base = _check(version)
     o = np.asarray(obs, dtype=np.float64)
     k = o.shape[0]
@@ -115,7 +132,7 @@ def features(obs: np.ndarray, version: str = "v1") -> np.ndarray:
     out[:, 27] = o[:, _P + 1] - o[:, _LP + 1]
     out[:, 28:30] = o[:, _P : _P + 2]
     out[:, 30] = -o[:, _LP + 2]
-    if version == "v2":
+    if version in ("v2", "v3"):
         # (e_f, e_l) are along the leader's forward and left axes (n_L = (sin, -cos) in the z-down frame)
         cl, sl = np.cos(psi_l), np.sin(psi_l)
         ex = o[:, _E] * cl + o[:, _E + 1] * sl
@@ -125,5 +142,39 @@ def features(obs: np.ndarray, version: str = "v1") -> np.ndarray:
         rx, ry = o[:, _P] - o[:, _LP], o[:, _P + 1] - o[:, _LP + 1]
         out[:, 33], out[:, 34] = _yaw_frame(c, s, vx - (lvx - w_l * ry), vy - (lvy + w_l * rx))
         out[:, 35] = o[:, _W + 2] - w_l
+    if version == "v3":
+        out[:, 36:43] = 0.0
+        if groups is not None and k > 1:
+            out[:, 36:43] = _neighbours(o, np.asarray(groups), c, s)
     out[:, base:] = o[:, OBS_DIM:]
+    return out
+
+
+def _neighbours(o: np.ndarray, groups: np.ndarray, c: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """The ``v3`` neighbour block (k, 7) of rows ``o`` whose swarm-mates share their ``groups`` entry."""
+    k = o.shape[0]
+    out = np.zeros((k, 7))
+    pos, vel = o[:, _P : _P + 3], o[:, _V : _V + 3]
+    order = np.argsort(groups, kind="stable")
+    g = groups[order]
+    starts = np.flatnonzero(np.r_[True, g[1:] != g[:-1]])
+    sizes = np.diff(np.r_[starts, k])
+    for n in np.unique(sizes[sizes > 1]):  # groups of equal size together: one (G, n, n) distance array
+        rows = (starts[sizes == n][:, None] + np.arange(n)).ravel()
+        idx = order[rows].reshape(-1, n)
+        p, v = pos[idx], vel[idx]
+        d = np.linalg.norm(p[:, None, :, :] - p[:, :, None, :], axis=-1)
+        d[:, np.arange(n), np.arange(n)] = np.inf
+        j = np.argmin(d, axis=2)
+        near = np.take_along_axis(d, j[..., None], axis=2)[..., 0]
+        w = np.maximum(0.0, 1.0 - near / NEIGHBOUR_RANGE)
+        dp = np.take_along_axis(p, j[..., None], axis=1) - p
+        dv = np.take_along_axis(v, j[..., None], axis=1) - v
+        flat = idx.ravel()
+        cc, ss, ww = c[flat], s[flat], w.ravel()
+        dp, dv = dp.reshape(-1, 3), dv.reshape(-1, 3)
+        for col, vec in ((0, dp), (3, dv)):
+            fx, fy = _yaw_frame(cc, ss, vec[:, 0], vec[:, 1])
+            out[flat, col], out[flat, col + 1], out[flat, col + 2] = ww * fx, ww * fy, ww * vec[:, 2]
+        out[flat, 6] = ww
     return out

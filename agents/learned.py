@@ -198,11 +198,13 @@ class LearnedPolicy(Policy):
             self._clip, self._eps = float(stats["clip_obs"]), float(stats["epsilon"])
         self.config_json = cfg
 
-    def normalize(self, obs: np.ndarray) -> np.ndarray:
+    def normalize(self, obs: np.ndarray, slots: np.ndarray | None = None) -> np.ndarray:
         """Observations (n, D) as the model saw them in training: mapped to its features (``agents.features``)
-        if it used them, normalised with the run's VecNormalize statistics."""
+        if it used them, normalised with the run's VecNormalize statistics. ``slots`` (n,): the rows' slots, whose
+        envs (``slot // N``) say which rows are swarm-mates (features ``v3``)."""
         if self.feature_version:
-            obs = features(obs, self.feature_version)
+            groups = None if slots is None else np.asarray(slots) // self.config.num_followers
+            obs = features(obs, self.feature_version, groups)
         if self._mean is None:
             return obs.astype(np.float32)
         z = (obs - self._mean) / np.sqrt(self._var + self._eps)
@@ -216,7 +218,7 @@ class LearnedPolicy(Policy):
         return super()._ground_actions(idx, obs)
 
     def _air_actions(self, idx, obs, truth):
-        x = self.normalize(obs)
+        x = self.normalize(obs, idx)
         with torch_threads(self.torch_threads):
             actions, _ = self.network.predict(x, deterministic=self.deterministic)
         return np.clip(np.asarray(actions, dtype=np.float32).reshape(len(idx), 4), -1.0, 1.0)

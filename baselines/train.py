@@ -210,6 +210,11 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         args.saved = saved
         try:  # the run's own configuration
             args.cfg = {args.algo: saved["hyperparameters"], **{k: saved[k] for k in SAVED_TABLES}}
+            # keys added after a run was saved, with what that run did: no zero-centred residual, no imitation
+            args.cfg["init"] = {"residual_at_zero": False, **args.cfg["init"]}
+            default_imitation = {**load_config(None)["imitation"], "expert": ""}
+            recorded = {k: v for k, v in saved.get("imitation", {}).items() if k != "run"}
+            args.cfg["imitation"] = {**default_imitation, **recorded}
             check_config(args.cfg)
         except (KeyError, TrainConfigError) as e:
             ap.error(f"--resume: the configuration in {run / 'config.json'} is incomplete or invalid: {e}")
@@ -301,20 +306,21 @@ def _features_wrapper():
         """The policy's observation features (``agents.features``) in place of the env's observations (also in
         ``infos[i]["terminal_observation"]``), before normalisation."""
 
-        def __init__(self, venv, version: str) -> None:
+        def __init__(self, venv, version: str, followers: int) -> None:
             self.version = version
             n = feature_dim(venv.observation_space.shape[0], version)
             super().__init__(venv, observation_space=gymnasium.spaces.Box(-np.inf, np.inf, (n,), np.float32))
+            self.groups = np.arange(venv.num_envs) // followers  # slot e N + n belongs to env e
 
         def reset(self):
-            return features(self.venv.reset(), self.version)
+            return features(self.venv.reset(), self.version, self.groups)
 
         def step_wait(self):
             obs, rew, done, infos = self.venv.step_wait()
             for info in infos:
                 if "terminal_observation" in info:
                     info["terminal_observation"] = features(info["terminal_observation"][None], self.version)[0]
-            return features(obs, self.version), rew, done, infos
+            return features(obs, self.version, self.groups), rew, done, infos
 
     return VecFeatures
 
@@ -327,9 +333,10 @@ def make_envs(args, cfg: dict):
 
     norm = cfg["normalize"]
     stagger = cfg["vec"]["stagger_resets"]
-    train = VecMonitor(task_vec_env(args, args.num_envs, cfg["env"], stagger_resets=stagger, split=TRAIN_SPLIT))
+    inner = task_vec_env(args, args.num_envs, cfg["env"], stagger_resets=stagger, split=TRAIN_SPLIT)
+    train = VecMonitor(inner)
     if cfg["features"]["version"]:
-        train = _features_wrapper()(train, cfg["features"]["version"])
+        train = _features_wrapper()(train, cfg["features"]["version"], inner.num_followers)
     train.seed(args.seed)
     train = VecNormalize(
         train,
@@ -429,6 +436,15 @@ def main(argv: list[str] | None = None) -> Path:
     elif args.action_mode == "motors" and cfg["init"]["motors_at_hover"]:
         p = swarm_scenario(args.scenario, cfg["env"]).vehicle
         center_initial_action(model, args.algo, 2.0 * p.hover_thrust / p.max_thrust - 1.0)
+    imitation = anchor = None
+    if args.resume is None and cfg.get("imitation", {}).get("expert"):
+        from .imitation import anchor_callback, dagger
+
+        im = cfg["imitation"]
+        venv = task_vec_env(args, im["num_envs"], cfg["env"], stagger_resets=True, split=TRAIN_SPLIT)
+        log = (lambda *a: None) if args.no_progress else print
+        imitation, data = dagger(model, train, venv, im, cfg["features"]["version"], args.seed, log=log)
+        anchor = anchor_callback(model, train, data, im)
     elif args.action_mode == "residual" and args.algo != "ppo" and cfg["init"].get("residual_at_zero", False):
         # SAC's and TD3's actors start with SB3's default output layer (corrections of several tenths of the range);
         # PPO's action net starts at a zero bias with weights of gain 0.01 already. A run saved before the key
@@ -457,6 +473,7 @@ def main(argv: list[str] | None = None) -> Path:
             "network": run_files.network_spec(model),
             "splits": split_record(args.seed, args.num_envs, args.eval_episodes),
         }
+        resolved["imitation"] = {**cfg["imitation"], **({"run": imitation} if imitation is not None else {})}
     else:
         resolved = dict(args.saved)
         entry = {"from_step": resumed_at, "command": command}
@@ -480,6 +497,7 @@ def main(argv: list[str] | None = None) -> Path:
                 *([_wall_clock_limit()(60.0 * args.max_minutes, evaluator)] if args.max_minutes else []),
                 _checkpoints()(max(1, args.checkpoint_freq // slots), out / "checkpoints"),
                 evaluator,
+                *([anchor] if anchor is not None else []),
                 _stop_on_signal()(interrupt),
             ]
         )
@@ -605,15 +623,16 @@ def _task_eval():
     class _ModelPolicy:
         """The model in training as a batched policy: observations normalised with the current statistics."""
 
-        def __init__(self, model, features: str) -> None:
+        def __init__(self, model, features: str, followers: int) -> None:
             self.model, self.features = model, features  # the feature version, "" for the raw observation
+            self.followers = followers
 
         def reset(self, seed=None, slots=None) -> None:
             pass
 
         def act_array(self, obs, truth=None):
             if self.features:
-                obs = features(obs, self.features)
+                obs = features(obs, self.features, np.arange(obs.shape[0]) // self.followers)
             x = self.model.get_vec_normalize_env().normalize_obs(obs)
             return np.clip(self.model.predict(x, deterministic=True)[0], -1.0, 1.0)
 
@@ -671,7 +690,7 @@ def _task_eval():
 
                 extra.update(action_mode="residual", base_policy=lambda v: agents.make(a.base, v))
             res = run_batch(
-                lambda v: _ModelPolicy(self.model, self.features),
+                lambda v: _ModelPolicy(self.model, self.features, v.num_followers),
                 a.scenario,
                 a.eval_episodes,
                 seed=a.seed,

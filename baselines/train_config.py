@@ -122,6 +122,18 @@ SECTIONS = {
     "init": {"motors_at_hover": FLAG, "residual_at_zero": FLAG},
     "vec": {"stagger_resets": FLAG},
     "features": {"version": ("features",)},
+    "imitation": {
+        "expert": ("expert",),
+        "iterations": POS_INT,
+        "steps": POS_INT,
+        "num_envs": POS_INT,
+        "epochs": POS_INT,
+        "batch_size": POS_INT,
+        "learning_rate": POSITIVE,
+        "beta": UNIT,
+        "critic_rollouts": NONNEG_INT,
+        "anchor_steps": NONNEG_INT,
+    },
 }
 """The other tables and their keys (``[env]`` is checked by ``swarm_env.make_scenario``)."""
 
@@ -184,6 +196,10 @@ def _check(where: str, value, kind: tuple) -> None:
         layers = list(value.values()) if isinstance(value, dict) else [value]
         ok = all(isinstance(x, list) and x and all(_is_int(n) and n >= 1 for n in x) for x in layers)
         want = "a list of layer sizes (integers >= 1), or a table of such lists (pi, vf / qf)"
+    elif tag == "expert":
+        from agents.classical import CLASSICAL_POLICIES
+
+        ok, want = value in ("", *CLASSICAL_POLICIES), f'"" (no imitation) or one of {sorted(CLASSICAL_POLICIES)}'
     else:  # features
         from agents.features import VERSIONS
 

@@ -219,3 +219,32 @@ def test_compare_cli_table_paired_differences_and_argument_errors(tmp_path, caps
             [sys.executable, "-m", "baselines.compare", *args], capture_output=True, text=True, timeout=HANG_GUARD_S
         )
         assert res.returncode == 2 and message in res.stderr, (args, res.stderr[-300:])
+
+
+def test_v3_features_add_the_nearest_swarm_mate_by_its_definition():
+    """v3 = v2 + the nearest other follower of the same env (groups), weighted by proximity w = max(0, 1 - d / R),
+    in the vehicle's yaw frame; 0 without a swarm-mate (a row alone, or one beyond R)."""
+    from agents.features import NEIGHBOUR_RANGE
+
+    rng = np.random.default_rng(5)
+    D = swarm_env.OBS_DIM
+    L = swarm_env.OBS_LAYOUT
+    obs = rng.normal(scale=0.5, size=(9, D))
+    groups = np.array([0, 0, 0, 1, 1, 2, 3, 3, 1])  # three swarm-mates in env 0 and 1, env 2 alone, 3 far apart
+    obs[7, L["position"]] = obs[6, L["position"]] + [3.0, 0.0, 0.0]
+    f = features(obs, "v3", groups)
+    assert f.shape == (9, VERSIONS["v3"]) and feature_dim(D, "v3") == VERSIONS["v3"]
+    np.testing.assert_array_equal(f[:, :36], features(obs, "v2"))
+    pos, vel = obs[:, L["position"]], obs[:, L["velocity"]]
+    for i in range(9):
+        mates = [j for j in range(9) if j != i and groups[j] == groups[i]]
+        want = np.zeros(7)
+        if mates:
+            j = min(mates, key=lambda m: np.linalg.norm(pos[m] - pos[i]))
+            w = max(0.0, 1.0 - np.linalg.norm(pos[j] - pos[i]) / NEIGHBOUR_RANGE)
+            psi = obs[i, L["attitude"].start + 2]
+            to_yaw = np.array([[np.cos(psi), np.sin(psi), 0], [-np.sin(psi), np.cos(psi), 0], [0, 0, 1]])
+            want = np.r_[w * to_yaw @ (pos[j] - pos[i]), w * to_yaw @ (vel[j] - vel[i]), w]
+        np.testing.assert_allclose(f[i, 36:], want, rtol=1e-5, atol=1e-6)
+    assert not f[5, 36:].any() and not f[6, 36:].any()  # alone; 3 m from its only mate
+    np.testing.assert_array_equal(features(obs[:1], "v3")[0, 36:], 0.0)  # no groups: no swarm-mates

@@ -611,3 +611,35 @@ def test_torch_threads_are_set_for_the_run_and_recorded(tmp_path):
         assert cfg["args"]["torch_threads"] == 1 and cfg["args"]["device"] == "cpu"
     finally:
         torch.set_num_threads(before)
+
+
+def test_dagger_warm_start_fits_the_expert_on_the_states_the_policy_visits(tmp_path):
+    """[imitation] expert = "smo_ftc": the saved policy (below one rollout of RL) imitates the expert on held-out
+    observations better than the hover-centred initial policy; the run records the imitation's budget."""
+    cfg = tmp_path / "im.toml"
+    cfg.write_text(
+        TINY + '[imitation]\nexpert = "smo_ftc"\niterations = 3\nsteps = 300\nnum_envs = 32\nepochs = 10\n'
+        'batch_size = 512\n[features]\nversion = "v3"\n'
+    )
+    runs = {}
+    for name, extra in (("dagger", ["--config", str(cfg)]), ("plain", [])):
+        runs[name] = tmp_path / name
+        train(
+            "--algo", "ppo", "--scenario", "nominal", "--timesteps", "1", "--num-envs", "2",
+            "--out", str(runs[name]), "--eval-freq", "100000", *extra,
+        )  # fmt: skip
+    rec = json.loads((runs["dagger"] / "config.json").read_text())["imitation"]
+    assert rec["expert"] == "smo_ftc" and rec["run"]["iterations"] == 3 and rec["run"]["env_steps"] > 3000
+    assert rec["run"]["mse"][-1] < 0.05
+    env = swarm_env.vec_env("nominal", num_envs=4, split="validation")
+    env.seed(1)
+    obs = env.reset()
+    expert = agents.make("smo_ftc", env)
+    learned = {k: agents.load(v, env) for k, v in runs.items()}
+    err = dict.fromkeys(runs, 0.0)
+    for _ in range(100):
+        label = expert.act_array(obs)
+        for k, pol in learned.items():
+            err[k] += float(np.mean((pol.act_array(obs) - label) ** 2))
+        obs, *_ = env.step(label)
+    assert err["dagger"] < 0.6 * err["plain"]  # (measured 0.50: a small data set; the shipped run flies, docs)

@@ -1,0 +1,187 @@
+"""A warm start by imitation: DAgger (Ross, Gordon and Bagnell, AISTATS 2011) of an ``agents`` policy, before RL.
+
+``baselines.train`` runs it when the config's ``[imitation]`` table names an ``expert`` (motors mode, PPO): the
+model's policy (its mean action) is fitted by least squares to the expert's actions on the states the model
+itself visits:
+
+1. iteration 0 flies the expert and records ``(features, expert action)`` on every slot in an episode;
+2. iteration ``i > 0`` flies, env by env, the expert with probability ``beta^i`` and the model otherwise, the
+   expert acting in the loop on the same observations (its observer and integrators follow the flown episode, so
+   its action is the label of each visited state); the data are aggregated;
+3. after each iteration the policy is fitted to all the data (``epochs`` passes of Adam, mini-batches), the
+   observation statistics of the run's ``VecNormalize`` set to the data's (so the RL phase starts from them).
+
+The episodes are the training split's (``swarm_env.splits``), from envs of their own seeded with the run's seed.
+A memoryless network on the observation cannot hold the expert's integrators and fault estimates: the imitation
+is good without faults and after losses, and weakest after stuck motors (``docs/learning.md``).
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+IMITATION_KEYS = (
+    "expert",
+    "iterations",
+    "steps",
+    "num_envs",
+    "epochs",
+    "batch_size",
+    "learning_rate",
+    "beta",
+    "critic_rollouts",
+    "anchor_steps",
+)
+"""The keys of the ``[imitation]`` table (``baselines/configs/train.toml``)."""
+
+
+FROZEN_COUNT = 1e12
+"""The sample count the imitation's observation statistics are given (RL's updates then leave them in place)."""
+
+
+def dagger(model, train_env, venv, im: dict, version: str, seed: int, log=print) -> dict:
+    """Fit ``model``'s policy (SB3 PPO, motors mode) to the expert ``im["expert"]`` (an ``agents`` policy name) by
+    DAgger on ``venv`` (a ``swarm_env.vec_env`` of the training scenario on the training split, staggered; closed
+    here), ``im`` the ``[imitation]`` table, ``version`` the run's feature version; ``train_env`` is the run's
+    ``VecNormalize`` (its observation statistics are set to the data's). Returns the record kept in the run's
+    ``config.json`` (samples, environment steps, seconds, the losses)."""
+    import torch
+
+    import agents
+    from agents.features import features
+
+    N = venv.num_followers
+    groups = np.arange(venv.num_envs) // N
+    venv.seed(seed)
+    expert = agents.make(im["expert"], venv)
+    obs = venv.reset()
+    expert.reset(seed=seed)
+    rng = np.random.default_rng([seed, 0xDA66E5])
+    policy = model.policy
+    device = policy.device
+    norm = train_env.obs_rms
+    X, Y, losses = [], [], []
+    env_steps = 0
+    t0 = time.perf_counter()
+
+    def feats(o):
+        return features(o, version, groups) if version else o.astype(np.float32)
+
+    def normalized(f):
+        return np.clip((f - norm.mean) / np.sqrt(norm.var + train_env.epsilon), -train_env.clip_obs, train_env.clip_obs)
+
+    def learner(f):
+        with torch.no_grad():
+            x = torch.as_tensor(normalized(f), dtype=torch.float32, device=device)
+            return policy.get_distribution(x).distribution.mean.cpu().numpy()
+
+    params = [p for n, p in policy.named_parameters() if not n.startswith(("value_net", "mlp_extractor.value_net"))]
+    optimizer = torch.optim.Adam(params, lr=im["learning_rate"])
+    for it in range(im["iterations"]):
+        beta = 1.0 if it == 0 else im["beta"] ** it
+        for _ in range(im["steps"]):
+            active = venv.in_episode
+            label = expert.act_array(obs, truth=_truth(venv) if expert.privileged else None)
+            f = feats(obs)
+            X.append(f[active])
+            Y.append(label[active])
+            if it == 0:
+                action = label
+            else:
+                use = np.repeat(rng.random(venv.num_sim_envs) < beta, N)
+                action = np.where(use[:, None], label, np.clip(learner(f), -1.0, 1.0)).astype(np.float32)
+            obs, _, _, _ = venv.step(action)
+            env_steps += int(active.sum())
+            started = np.flatnonzero(venv.task.t == 0)  # envs that auto-reset: a new episode for the expert
+            if started.size:
+                expert.reset(slots=(started[:, None] * N + np.arange(N)).ravel())
+        data_x, data_y = np.concatenate(X), np.concatenate(Y)
+        # the data's statistics, held through RL: VecNormalize would move them with every rollout (exploring, the
+        # policy visits other states), and the imitated network would see shifted inputs (measured: 38 % of the
+        # followers lost after 10 rollouts instead of 0 on nominal); a count of 1e12 keeps them
+        norm.mean, norm.var, norm.count = data_x.mean(axis=0), data_x.var(axis=0), FROZEN_COUNT
+        xt = torch.as_tensor(normalized(data_x), dtype=torch.float32, device=device)
+        yt = torch.as_tensor(data_y, dtype=torch.float32, device=device)
+        n = len(xt)
+        gen = torch.Generator().manual_seed(int(seed) + it)
+        for _ in range(im["epochs"]):
+            perm = torch.randperm(n, generator=gen)
+            for i in range(0, n, im["batch_size"]):
+                b = perm[i : i + im["batch_size"]]
+                loss = ((policy.get_distribution(xt[b]).distribution.mean - yt[b]) ** 2).mean()
+                optimizer.zero_grad()
+                loss.backward()
+                optimizer.step()
+        with torch.no_grad():
+            full = float(((policy.get_distribution(xt).distribution.mean - yt) ** 2).mean())
+        losses.append(full)
+        log(f"imitation: iteration {it}, beta {beta:.3f}, {n} samples, mean squared error {full:.4f}")
+    venv.close()
+    record = {
+        "expert": im["expert"],
+        "iterations": im["iterations"],
+        "samples": int(n),
+        "env_steps": env_steps,
+        "seconds": round(time.perf_counter() - t0, 1),
+        "mse": [round(v, 5) for v in losses],
+    }
+    return record, (data_x, data_y)
+
+
+def anchor_callback(model, train_env, data, im: dict):
+    """The RL phase after the warm start (an SB3 callback): for the first ``critic_rollouts`` rollouts only the
+    value function learns (the policy's gradients are zeroed: the critic starts untrained, and its first advantages
+    would undo the imitation), then after every rollout ``anchor_steps`` mini-batches of the imitation loss on the
+    DAgger data keep the policy near the expert where the reward does not pull it away (PPO and behaviour cloning
+    alternating, as RL fine-tuning from demonstrations does)."""
+    import torch
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    x_raw, y = data
+    policy = model.policy
+    actor = [p for n, p in policy.named_parameters() if not n.startswith(("value_net", "mlp_extractor.value_net"))]
+
+    class Anchor(BaseCallback):
+        def __init__(self) -> None:
+            super().__init__()
+            self.rollouts = 0
+            self.hooks = [p.register_hook(self._freeze) for p in actor] if im["critic_rollouts"] > 0 else []
+            self.optimizer = torch.optim.Adam(actor, lr=im["learning_rate"] * 0.1)
+            self.rng = np.random.default_rng(0xA2C)
+
+        def _freeze(self, grad):
+            return torch.zeros_like(grad) if self.rollouts <= im["critic_rollouts"] else grad
+
+        def _on_step(self) -> bool:
+            return True
+
+        def _on_rollout_end(self) -> None:
+            self.rollouts += 1  # the rollout whose update follows (1-based): frozen through critic_rollouts
+            if self.rollouts <= im["critic_rollouts"]:
+                return
+            if self.hooks:
+                for h in self.hooks:
+                    h.remove()
+                self.hooks = []
+            if not im["anchor_steps"]:
+                return
+            norm = train_env.obs_rms
+            for _ in range(im["anchor_steps"]):
+                b = self.rng.integers(0, len(x_raw), im["batch_size"])
+                z = np.clip((x_raw[b] - norm.mean) / np.sqrt(norm.var + train_env.epsilon), -train_env.clip_obs,
+                            train_env.clip_obs)  # fmt: skip
+                xt = torch.as_tensor(z, dtype=torch.float32, device=policy.device)
+                yt = torch.as_tensor(y[b], dtype=torch.float32, device=policy.device)
+                loss = ((policy.get_distribution(xt).distribution.mean - yt) ** 2).mean()
+                self.optimizer.zero_grad()
+                loss.backward()
+                self.optimizer.step()
+
+    return Anchor()
+
+
+def _truth(venv) -> dict:
+    f = venv.sim.fault_state()
+    return {k: f[k].reshape(-1, 4) for k in ("effectiveness", "bias")}
