@@ -529,12 +529,12 @@ def test_ship_slims_a_run_into_the_package_and_make_loads_it(runs, tmp_path, mon
 def test_shipped_models_load_match_the_code_and_act_on_every_face(name):
     """The models committed in agents/models: trained with this code's observation features and action mode,
     small, with the command that reproduces them; they act on a ParallelEnv and on a vec env."""
-    from agents.features import VERSION
+    from agents.features import VERSIONS
     from agents.learned import MODELS, SHIPPED
 
     folder = MODELS / SHIPPED[name]
     cfg = json.loads((folder / "config.json").read_text())
-    assert cfg["features"]["version"] == VERSION and "baselines.train" in cfg["command"]
+    assert cfg["features"]["version"] in VERSIONS and "baselines.train" in cfg["command"]
     assert cfg["args"]["action_mode"] == ("motors" if name == "ppo" else "residual")
     assert sum(p.stat().st_size for p in folder.iterdir()) < 1_000_000
     env = swarm_env.parallel_env("random_faults")
