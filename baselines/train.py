@@ -306,10 +306,11 @@ def _features_wrapper():
         """The policy's observation features (``agents.features``) in place of the env's observations (also in
         ``infos[i]["terminal_observation"]``), before normalisation."""
 
-        def __init__(self, venv, version: str, followers: int) -> None:
+        def __init__(self, venv, version: str, followers: int | None = None) -> None:
             self.version = version
             n = feature_dim(venv.observation_space.shape[0], version)
             super().__init__(venv, observation_space=gymnasium.spaces.Box(-np.inf, np.inf, (n,), np.float32))
+            followers = venv.num_followers if followers is None else followers  # (SB3's wrappers pass it through)
             self.groups = np.arange(venv.num_envs) // followers  # slot e N + n belongs to env e
 
         def reset(self):
