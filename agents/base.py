@@ -118,7 +118,8 @@ class Policy:
             arr[ids] = row
 
     def act(self, observations: dict[str, np.ndarray], infos: dict | None = None) -> dict[str, np.ndarray]:
-        """Actions (float32, (4,), in [-1, 1]) for the agents in ``observations`` (a ParallelEnv's dicts)."""
+        """Actions (float32 in [-1, 1]: (4,) motors, a ground robot's (2,) wheels) for the agents in ``observations``
+        (a ParallelEnv's dicts)."""
         if not observations:
             return {}
         names, idx, obs = self._stack(observations)

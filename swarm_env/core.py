@@ -1300,7 +1300,9 @@ class SwarmSim:
 
         Args:
             thrust_cmd: array (E, N, 4) (or broadcastable), rear/front/left/right; clipped to
-                ``[0, F_max]``. Commands of crashed vehicles are ignored.
+                ``[0, F_max]``. A ground robot's entries (``SimConfig.followers``) are its wheel speeds [rad/s],
+                left and right, clipped to its wheel limit, then two ignored entries. Commands of crashed vehicles
+                are ignored.
         """
         if not self._seeded.all():
             raise NotResetError("SwarmSim.step called before reset(); call sim.reset(seed=...) first")
