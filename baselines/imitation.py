@@ -134,8 +134,9 @@ def anchor_callback(model, train_env, data, im: dict):
     """The RL phase after the warm start (an SB3 callback): for the first ``critic_rollouts`` rollouts only the
     value function learns (the policy's gradients are zeroed: the critic starts untrained, and its first advantages
     would undo the imitation), then after every rollout ``anchor_steps`` mini-batches of the imitation loss on the
-    DAgger data keep the policy near the expert where the reward does not pull it away (PPO and behaviour cloning
-    alternating, as RL fine-tuning from demonstrations does)."""
+    DAgger data (Adam at a tenth of the imitation's ``learning_rate``, ``batch_size`` samples each) keep the policy
+    near the expert where the reward does not pull it away (PPO and behaviour cloning alternating, as RL fine-tuning
+    from demonstrations does)."""
     import torch
     from stable_baselines3.common.callbacks import BaseCallback
 

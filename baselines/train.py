@@ -237,6 +237,13 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         args.cfg = load_config(args.config)
     except TrainConfigError as e:
         ap.error(f"--config: {e}")
+    expert = args.cfg["imitation"]["expert"]
+    if expert and (args.algo != "ppo" or args.action_mode != "motors"):
+        ap.error(
+            f"--config: [imitation] expert = {expert!r} warm-starts PPO in motors mode (the policy's mean action is "
+            f"fitted to the expert's motor commands); got --algo {args.algo} --action-mode {args.action_mode}: set "
+            f'expert = "" or train PPO in motors mode'
+        )
     args.saved = None
     from swarm_env.errors import SwarmEnvError
 

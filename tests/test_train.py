@@ -628,6 +628,10 @@ def test_dagger_warm_start_fits_the_expert_on_the_states_the_policy_visits(tmp_p
             "--algo", "ppo", "--scenario", "nominal", "--timesteps", "1", "--num-envs", "2",
             "--out", str(runs[name]), "--eval-freq", "100000", *extra,
         )  # fmt: skip
+    bad = train(
+        "--algo", "sac", "--scenario", "nominal", "--out", str(tmp_path / "sac"), "--config", str(cfg), check=False
+    )
+    assert bad.returncode == 2 and "warm-starts PPO in motors mode" in bad.stderr
     rec = json.loads((runs["dagger"] / "config.json").read_text())["imitation"]
     assert rec["expert"] == "smo_ftc" and rec["run"]["iterations"] == 3 and rec["run"]["env_steps"] > 3000
     assert rec["run"]["mse"][-1] < 0.05
