@@ -647,3 +647,20 @@ def test_dagger_warm_start_fits_the_expert_on_the_states_the_policy_visits(tmp_p
             err[k] += float(np.mean((pol.act_array(obs) - label) ** 2))
         obs, *_ = env.step(label)
     assert err["dagger"] < 0.6 * err["plain"]  # (measured 0.50: a small data set; the shipped run flies, docs)
+
+
+def test_shipped_ppo_sees_its_swarm_mate_alike_on_both_faces():
+    """The shipped ppo's v3 features (the nearest swarm-mate) come from the other followers' rows: the dict face's
+    agents and the vec env's slots of one env give the same actions."""
+    env = swarm_env.parallel_env("nominal")
+    vec = swarm_env.vec_env("nominal", num_envs=1)
+    pol, vpol = agents.make("ppo", env), agents.make("ppo", vec)
+    assert pol.feature_version == "v3"
+    obs, _ = env.reset(seed=4)
+    vec.seed(4)
+    vobs = vec.reset()
+    for _ in range(50):
+        act, vact = pol.act(obs), vpol.act_array(vobs)
+        np.testing.assert_allclose(np.stack([act[a] for a in env.possible_agents]), vact, atol=1e-6)
+        obs, *_ = env.step(act)
+        vobs, *_ = vec.step(vact)
