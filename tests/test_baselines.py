@@ -55,3 +55,13 @@ def test_speed_benchmark_runs(tmp_path):
 
 
 # (the import graph of every package, DAG and layering: tests/test_layering.py)
+
+
+def test_leaderboard_tables_every_policy_on_every_scenario_with_the_learned_budgets():
+    from baselines.leaderboard import budget, leaderboard
+
+    text = leaderboard(1, 0, scenarios=["nominal", "paper_single_fault"], policies=("pid", "ppo"))
+    assert "| policy | nominal | paper_single_fault |" in text and text.count("| pid |") == 3
+    b = budget("ppo")
+    assert b["steps"] > 1e7 and b["minutes"] > 10 and "baselines.train" in b["command"]
+    assert f"| ppo | {b['steps'] / 1e6:.1f} M |" in text
