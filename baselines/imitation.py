@@ -69,12 +69,9 @@ def dagger(model, train_env, venv, im: dict, version: str, seed: int, log=print)
     def feats(o):
         return features(o, version, groups) if version else o.astype(np.float32)
 
-    def normalized(f):
-        return np.clip((f - norm.mean) / np.sqrt(norm.var + train_env.epsilon), -train_env.clip_obs, train_env.clip_obs)
-
     def learner(f):
         with torch.no_grad():
-            x = torch.as_tensor(normalized(f), dtype=torch.float32, device=device)
+            x = torch.as_tensor(train_env.normalize_obs(f), dtype=torch.float32, device=device)
             return policy.get_distribution(x).distribution.mean.cpu().numpy()
 
     params = [p for n, p in policy.named_parameters() if not n.startswith(("value_net", "mlp_extractor.value_net"))]
@@ -102,7 +99,7 @@ def dagger(model, train_env, venv, im: dict, version: str, seed: int, log=print)
         # policy visits other states), and the imitated network would see shifted inputs (measured: 38 % of the
         # followers lost after 10 rollouts instead of 0 on nominal); a count of 1e12 keeps them
         norm.mean, norm.var, norm.count = data_x.mean(axis=0), data_x.var(axis=0), FROZEN_COUNT
-        xt = torch.as_tensor(normalized(data_x), dtype=torch.float32, device=device)
+        xt = torch.as_tensor(train_env.normalize_obs(data_x), dtype=torch.float32, device=device)
         yt = torch.as_tensor(data_y, dtype=torch.float32, device=device)
         n = len(xt)
         gen = torch.Generator().manual_seed(int(seed) + it)
@@ -168,12 +165,9 @@ def anchor_callback(model, train_env, data, im: dict):
                 self.hooks = []
             if not im["anchor_steps"]:
                 return
-            norm = train_env.obs_rms
             for _ in range(im["anchor_steps"]):
                 b = self.rng.integers(0, len(x_raw), im["batch_size"])
-                z = np.clip((x_raw[b] - norm.mean) / np.sqrt(norm.var + train_env.epsilon), -train_env.clip_obs,
-                            train_env.clip_obs)  # fmt: skip
-                xt = torch.as_tensor(z, dtype=torch.float32, device=policy.device)
+                xt = torch.as_tensor(train_env.normalize_obs(x_raw[b]), dtype=torch.float32, device=policy.device)
                 yt = torch.as_tensor(y[b], dtype=torch.float32, device=policy.device)
                 loss = ((policy.get_distribution(xt).distribution.mean - yt) ** 2).mean()
                 self.optimizer.zero_grad()

@@ -341,10 +341,9 @@ def make_envs(args, cfg: dict):
 
     norm = cfg["normalize"]
     stagger = cfg["vec"]["stagger_resets"]
-    inner = task_vec_env(args, args.num_envs, cfg["env"], stagger_resets=stagger, split=TRAIN_SPLIT)
-    train = VecMonitor(inner)
+    train = VecMonitor(task_vec_env(args, args.num_envs, cfg["env"], stagger_resets=stagger, split=TRAIN_SPLIT))
     if cfg["features"]["version"]:
-        train = _features_wrapper()(train, cfg["features"]["version"], inner.num_followers)
+        train = _features_wrapper()(train, cfg["features"]["version"])
     train.seed(args.seed)
     train = VecNormalize(
         train,
@@ -444,6 +443,11 @@ def main(argv: list[str] | None = None) -> Path:
     elif args.action_mode == "motors" and cfg["init"]["motors_at_hover"]:
         p = swarm_scenario(args.scenario, cfg["env"]).vehicle
         center_initial_action(model, args.algo, 2.0 * p.hover_thrust / p.max_thrust - 1.0)
+    elif args.action_mode == "residual" and args.algo != "ppo" and cfg["init"].get("residual_at_zero", False):
+        # SAC's and TD3's actors start with SB3's default output layer (corrections of several tenths of the range);
+        # PPO's action net starts at a zero bias with weights of gain 0.01 already. A run saved before the key
+        # existed was not centred: False
+        center_initial_action(model, args.algo, 0.0)
     imitation = anchor = None
     if args.resume is None and cfg.get("imitation", {}).get("expert"):
         from .imitation import anchor_callback, dagger
@@ -453,11 +457,6 @@ def main(argv: list[str] | None = None) -> Path:
         log = (lambda *a: None) if args.no_progress else print
         imitation, data = dagger(model, train, venv, im, cfg["features"]["version"], args.seed, log=log)
         anchor = anchor_callback(model, train, data, im)
-    elif args.action_mode == "residual" and args.algo != "ppo" and cfg["init"].get("residual_at_zero", False):
-        # SAC's and TD3's actors start with SB3's default output layer (corrections of several tenths of the range);
-        # PPO's action net starts at a zero bias with weights of gain 0.01 already. A run saved before the key
-        # existed was not centred: False
-        center_initial_action(model, args.algo, 0.0)
     command = " ".join([sys.executable, "-m", "baselines.train", *(argv if argv is not None else sys.argv[1:])])
     if args.saved is None:
         scenario = swarm_scenario(args.scenario, cfg["env"])

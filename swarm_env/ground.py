@@ -136,6 +136,23 @@ def unicycle_rates(psi, wl, wr, radius, base):
     return v * math.cos(psi), v * math.sin(psi), radius * (wr - wl) / base, v
 
 
+@nb.njit(inline="always", cache=True)
+def _wheel_command(b, k, c, t, faults, wheel_max):
+    """Wheel ``k``'s speed command [rad/s] at time ``t`` from the base's command ``c`` under its fault (the flat
+    :class:`~swarm_env.fault_arrays.FaultArrays`): ``clip(lambda c + bias, -wheel_max, wheel_max)``; a stuck wheel
+    captures ``c`` into its bias at the onset."""
+    _, f_lam, f_bias, f_onset, f_invramp, f_a0, f_gate, f_stuck, _, _, _, _ = faults
+    on = f_onset[b, k]
+    act = t >= on
+    if act and f_stuck[b, k] > 0.5:  # stuck: the command at the onset, held
+        f_bias[b, k] = c
+        f_lam[b, k] = 0.0
+        f_stuck[b, k] = 0.0
+    a = min(1.0, (t - on) * f_invramp[b, k] + f_a0[b, k]) * f_gate[b, k] if act else 0.0
+    lam = 1.0 + (f_lam[b, k] - 1.0) * a
+    return min(max(lam * c + f_bias[b, k] * a, -wheel_max), wheel_max)
+
+
 @nb.njit(cache=True)
 def ground_physics(rows, state, cmd, faults, step_base, env_of, alive, specific_force, hz, nsub, qv, g):
     """Advance the ground followers ``rows`` (flat vehicle indices) by ``nsub`` RK4 substeps of ``1 / hz`` s.
@@ -146,7 +163,6 @@ def ground_physics(rows, state, cmd, faults, step_base, env_of, alive, specific_
     Each substep evaluates the wheel faults at its time, as the quadrotor kernel does; ``specific_force`` (B, 3)
     gets the accelerometer's true reading ``(dV/dt, V w, -g)`` in body axes.
     """
-    _, f_lam, f_bias, f_onset, f_invramp, f_a0, f_gate, f_stuck, _, _, _, _ = faults
     radius, base, wheel_max, turn_max, tau = qv
     dt = 1.0 / hz
     for b in rows:
@@ -159,37 +175,27 @@ def ground_physics(rows, state, cmd, faults, step_base, env_of, alive, specific_
         dvdt = 0.0
         for sub in range(nsub):
             t = (step_base[env_of[b]] + sub) / hz
-            c = (cl, cr)
-            wc = [0.0, 0.0]
-            for k in range(2):
-                on = f_onset[b, k]
-                act = t >= on
-                if act and f_stuck[b, k] > 0.5:  # stuck: the command at the onset, held
-                    f_bias[b, k] = c[k]
-                    f_lam[b, k] = 0.0
-                    f_stuck[b, k] = 0.0
-                a = min(1.0, (t - on) * f_invramp[b, k] + f_a0[b, k]) * f_gate[b, k] if act else 0.0
-                lam = 1.0 + (f_lam[b, k] - 1.0) * a
-                wc[k] = min(max(lam * c[k] + f_bias[b, k] * a, -wheel_max), wheel_max)
+            wc0 = _wheel_command(b, 0, cl, t, faults, wheel_max)
+            wc1 = _wheel_command(b, 1, cr, t, faults, wheel_max)
             # RK4 of (x, y, psi, w_l, w_r); the wheel loops are linear, the pose follows them
             x1, y1, p1, _ = unicycle_rates(psi, wl, wr, radius, base)
-            al1, ar1 = (wc[0] - wl) / tau, (wc[1] - wr) / tau
+            al1, ar1 = (wc0 - wl) / tau, (wc1 - wr) / tau
             wl2, wr2 = wl + 0.5 * dt * al1, wr + 0.5 * dt * ar1
             x2, y2, p2, _ = unicycle_rates(psi + 0.5 * dt * p1, wl2, wr2, radius, base)
-            al2, ar2 = (wc[0] - wl2) / tau, (wc[1] - wr2) / tau
+            al2, ar2 = (wc0 - wl2) / tau, (wc1 - wr2) / tau
             wl3, wr3 = wl + 0.5 * dt * al2, wr + 0.5 * dt * ar2
             x3, y3, p3, _ = unicycle_rates(psi + 0.5 * dt * p2, wl3, wr3, radius, base)
-            al3, ar3 = (wc[0] - wl3) / tau, (wc[1] - wr3) / tau
+            al3, ar3 = (wc0 - wl3) / tau, (wc1 - wr3) / tau
             wl4, wr4 = wl + dt * al3, wr + dt * ar3
             x4, y4, p4, _ = unicycle_rates(psi + dt * p3, wl4, wr4, radius, base)
-            al4, ar4 = (wc[0] - wl4) / tau, (wc[1] - wr4) / tau
+            al4, ar4 = (wc0 - wl4) / tau, (wc1 - wr4) / tau
             h6 = dt / 6.0
             x += h6 * (x1 + 2.0 * x2 + 2.0 * x3 + x4)
             y += h6 * (y1 + 2.0 * y2 + 2.0 * y3 + y4)
             psi += h6 * (p1 + 2.0 * p2 + 2.0 * p3 + p4)
             wl += h6 * (al1 + 2.0 * al2 + 2.0 * al3 + al4)
             wr += h6 * (ar1 + 2.0 * ar2 + 2.0 * ar3 + ar4)
-            dvdt = 0.5 * radius * ((wc[0] - wl) + (wc[1] - wr)) / tau
+            dvdt = 0.5 * radius * ((wc0 - wl) + (wc1 - wr)) / tau
         psi = (psi + math.pi) % (2.0 * math.pi) - math.pi
         _, _, r, v = unicycle_rates(psi, wl, wr, radius, base)
         s[S_X], s[S_Y], s[S_Z] = x, y, 0.0
