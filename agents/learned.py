@@ -38,7 +38,7 @@ from . import run_files
 from .base import Policy
 from .classical import make_classical
 from .features import VERSIONS as FEATURES_VERSIONS
-from .features import feature_dim, features
+from .inputs import InputSpec, PolicyInputs
 
 MODELS = Path(__file__).parent / "models"
 """Where the shipped learned models live (one run folder each)."""
@@ -82,6 +82,10 @@ def _run_config(files: run_files.RunFiles) -> dict:
             f"the model uses observation features {version!r}, this version of agents has "
             f"{sorted(FEATURES_VERSIONS)}; retrain it",
         )
+    try:
+        InputSpec.of(cfg.get("features"))
+    except ConfigError as e:
+        raise run_files._fail(where, f"features: {e}") from None
     if "residual_scale" in cfg:
         run_files.finite_fraction(cfg["residual_scale"], where, "residual_scale")
     return cfg
@@ -111,7 +115,9 @@ def torch_threads(threads: int | None) -> Iterator[None]:
 
 
 class LearnedPolicy(Policy):
-    """A trained policy network (PPO, SAC or TD3 of ``baselines.train``) acting through the env's observations.
+    """A trained policy network (PPO, SAC, TD3 or RecurrentPPO of ``baselines.train``) acting through the env's
+    observations. A recurrent network keeps its LSTM state per slot; ``reset(slots=...)`` clears it (an env that
+    restarts), as it clears the inputs' state (``agents.inputs``).
 
     Args:
         env: the env it acts on, any face (``swarm_env.parallel_env()``, ``swarm_env.vec_env()``); its
@@ -125,7 +131,8 @@ class LearnedPolicy(Policy):
             runs any code they contain (a trust boundary: only for folders from a trusted source).
 
     Attributes: ``network`` (the SB3 policy module), ``num_timesteps`` (training steps of the weights),
-    ``config_json`` (the run's config), ``trained_mode``, ``feature_version``.
+    ``config_json`` (the run's config), ``trained_mode``, ``input_spec`` (:class:`agents.inputs.InputSpec`, the
+    run's ``[features]``), ``feature_version``, ``inputs`` (the per-slot :class:`agents.inputs.PolicyInputs`).
     """
 
     name = "learned"
@@ -171,8 +178,10 @@ class LearnedPolicy(Policy):
                     f"{files.weights.name} at step {self.num_timesteps}: not "
                     f"one save (an interrupted one?); load a checkpoint",
                 )
-        self.feature_version = cfg.get("features", {}).get("version", "")
-        expected = feature_dim(self.env.obs_dim, self.feature_version) if self.feature_version else self.env.obs_dim
+        self.input_spec = InputSpec.of(cfg.get("features"))
+        self.feature_version = self.input_spec.version
+        self.inputs = PolicyInputs(self.input_spec, self.env)
+        expected = self.input_spec.dim(self.env.obs_dim)
         shape = self.network.observation_space.shape
         if shape != (expected,):
             raise ConfigError(
@@ -197,14 +206,27 @@ class LearnedPolicy(Policy):
             self._mean, self._var = stats["obs_mean"].copy(), stats["obs_var"].copy()
             self._clip, self._eps = float(stats["clip_obs"]), float(stats["epsilon"])
         self.config_json = cfg
+        self.recurrent = cfg.get("network", {}).get("algo", cfg.get("args", {}).get("algo")) in run_files.RECURRENT
+        self._lstm = None
+        if self.recurrent:  # the actor's LSTM state per slot (layers, slots, hidden), zeroed where a slot starts
+            shape = (self.network.lstm_actor.num_layers, self.num_slots, self.network.lstm_actor.hidden_size)
+            self._lstm = (np.zeros(shape, np.float32), np.zeros(shape, np.float32))
+            self._starts = np.ones(self.num_slots, dtype=bool)
+
+    def reset(self, seed: int | None = None, slots=None) -> None:
+        super().reset(seed=seed, slots=slots)
+        ids = slice(None) if slots is None else self._slots(slots)
+        if getattr(self, "inputs", None) is not None:
+            self.inputs.reset(slots=None if slots is None else ids)
+        if getattr(self, "_lstm", None) is not None:
+            self._starts[ids] = True
 
     def normalize(self, obs: np.ndarray, slots: np.ndarray | None = None) -> np.ndarray:
-        """Observations (n, D) as the model saw them in training: mapped to its features (``agents.features``)
-        if it used them, normalised with the run's VecNormalize statistics. ``slots`` (n,): the rows' slots, whose
-        envs (``slot // N``) say which rows are swarm-mates (features ``v3``)."""
-        if self.feature_version:
-            groups = None if slots is None else np.asarray(slots) // self.config.num_followers
-            obs = features(obs, self.feature_version, groups)
+        """Observations (n, D) of the slots ``slots`` (default: every slot) as the model saw them in training: its
+        inputs (``agents.inputs``: features, observer estimates, command history, as the run's ``[features]``
+        table says), normalised with the run's VecNormalize statistics. Advances the state of those slots' inputs
+        (observer, history) by one step: call it once per control step."""
+        obs = self.inputs(obs, slots)
         if self._mean is None:
             return obs.astype(np.float32)
         z = (obs - self._mean) / np.sqrt(self._var + self._eps)
@@ -220,7 +242,15 @@ class LearnedPolicy(Policy):
     def _air_actions(self, idx, obs, truth):
         x = self.normalize(obs, idx)
         with torch_threads(self.torch_threads):
-            actions, _ = self.network.predict(x, deterministic=self.deterministic)
+            if self._lstm is None:
+                actions, _ = self.network.predict(x, deterministic=self.deterministic)
+            else:
+                state = (self._lstm[0][:, idx], self._lstm[1][:, idx])
+                actions, (h, c) = self.network.predict(
+                    x, state=state, episode_start=self._starts[idx], deterministic=self.deterministic
+                )
+                self._lstm[0][:, idx], self._lstm[1][:, idx] = h, c
+                self._starts[idx] = False
         return np.clip(np.asarray(actions, dtype=np.float32).reshape(len(idx), 4), -1.0, 1.0)
 
 

@@ -41,7 +41,11 @@ POLICY, STATISTICS, CONFIG = "policy.pt", "vecnormalize.npz", "config.json"
 SB3_MODEL, SB3_STATISTICS = "model.zip", "vecnormalize.pkl"
 """SB3's pickled files (written beside the data-only ones for SB3 users; never read without trust)."""
 
-ALGOS = ("ppo", "sac", "td3")
+ALGOS = ("ppo", "sac", "td3", "recurrent_ppo")
+RECURRENT = ("recurrent_ppo",)
+"""The algorithms whose policy has a state per slot (an LSTM: ``sb3_contrib.RecurrentPPO``)."""
+POLICY_ALIAS = {"recurrent_ppo": "MlpLstmPolicy"}
+"""The SB3 policy alias of each algorithm's networks (``"MlpPolicy"`` where not listed)."""
 ACTIVATIONS = ("Tanh", "ReLU", "ELU", "LeakyReLU", "GELU", "SiLU", "Sigmoid", "Identity")
 """``torch.nn`` activations a network spec may name (``activation_fn``)."""
 
@@ -231,7 +235,7 @@ def read_pickled(files: RunFiles, algo: str | None):
         except Exception as e:  # noqa: BLE001 - the zip names its own class; try the others before failing
             last = e
     else:
-        raise _fail(files.weights, f"cannot load as PPO, SAC or TD3: {last}")
+        raise _fail(files.weights, f"cannot load as PPO, SAC, TD3 or RecurrentPPO: {last}")
     stats = None
     if files.statistics is not None:
         with open(files.statistics, "rb") as f:
@@ -240,10 +244,11 @@ def read_pickled(files: RunFiles, algo: str | None):
 
 
 def algo_classes() -> dict:
-    """SB3 algorithm classes by ``baselines.train`` name."""
+    """SB3 (and sb3-contrib) algorithm classes by ``baselines.train`` name."""
+    from sb3_contrib import RecurrentPPO
     from stable_baselines3 import PPO, SAC, TD3
 
-    return {"ppo": PPO, "sac": SAC, "td3": TD3}
+    return {"ppo": PPO, "sac": SAC, "td3": TD3, "recurrent_ppo": RecurrentPPO}
 
 
 # ----------------------------------------------------------------------------------------------- the network
@@ -257,7 +262,7 @@ def network_spec(model) -> dict:
                 raise ConfigError(f"network_spec: activation_fn {v!r} is not one of {ACTIVATIONS}")
         kwargs[k] = v
     algo = next(k for k, cls in algo_classes().items() if isinstance(model, cls))
-    if algo == "ppo":  # on-policy algorithms pass use_sde to the policy beside policy_kwargs
+    if algo in ("ppo", "recurrent_ppo"):  # on-policy algorithms pass use_sde to the policy beside policy_kwargs
         kwargs["use_sde"] = bool(model.use_sde)
     json.dumps(kwargs)  # a TypeError for anything that is not data
     return {
@@ -279,7 +284,7 @@ def build_network(spec: dict, state_dict: dict, config: Path, weights: Path):
     where = config
     if not isinstance(spec, dict) or spec.get("algo") not in ALGOS:
         raise _fail(where, f"'network' must name an algorithm in {ALGOS}, got {spec!r}")
-    cls = algo_classes()[spec["algo"]].policy_aliases["MlpPolicy"]
+    cls = algo_classes()[spec["algo"]].policy_aliases[POLICY_ALIAS.get(spec["algo"], "MlpPolicy")]
     if spec.get("policy_class") != cls.__name__:
         raise _fail(
             where, f"network.policy_class must be {cls.__name__!r} for {spec['algo']}, got {spec.get('policy_class')!r}"

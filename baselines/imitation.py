@@ -41,19 +41,20 @@ FROZEN_COUNT = 1e12
 """The sample count the imitation's observation statistics are given (RL's updates then leave them in place)."""
 
 
-def dagger(model, train_env, venv, im: dict, version: str, seed: int, log=print) -> dict:
+def dagger(model, train_env, venv, im: dict, spec, seed: int, log=print) -> dict:
     """Fit ``model``'s policy (SB3 PPO, motors mode) to the expert ``im["expert"]`` (an ``agents`` policy name) by
     DAgger on ``venv`` (a ``swarm_env.vec_env`` of the training scenario on the training split, staggered; closed
-    here), ``im`` the ``[imitation]`` table, ``version`` the run's feature version; ``train_env`` is the run's
+    here), ``im`` the ``[imitation]`` table, ``spec`` the run's inputs (:class:`agents.inputs.InputSpec`);
+    ``train_env`` is the run's
     ``VecNormalize`` (its observation statistics are set to the data's). Returns the record kept in the run's
     ``config.json`` (samples, environment steps, seconds, the losses)."""
     import torch
 
     import agents
-    from agents.features import features
+    from agents.inputs import PolicyInputs
 
     N = venv.num_followers
-    groups = np.arange(venv.num_envs) // N
+    inputs = PolicyInputs(spec, venv)
     venv.seed(seed)
     expert = agents.make(im["expert"], venv)
     obs = venv.reset()
@@ -65,9 +66,6 @@ def dagger(model, train_env, venv, im: dict, version: str, seed: int, log=print)
     X, Y, losses = [], [], []
     env_steps = 0
     t0 = time.perf_counter()
-
-    def feats(o):
-        return features(o, version, groups) if version else o.astype(np.float32)
 
     def learner(f):
         with torch.no_grad():
@@ -81,7 +79,7 @@ def dagger(model, train_env, venv, im: dict, version: str, seed: int, log=print)
         for _ in range(im["steps"]):
             active = venv.in_episode
             label = expert.act_array(obs, truth=_truth(venv) if expert.privileged else None)
-            f = feats(obs)
+            f = inputs(obs)
             X.append(f[active])
             Y.append(label[active])
             if it == 0:
@@ -91,9 +89,10 @@ def dagger(model, train_env, venv, im: dict, version: str, seed: int, log=print)
                 action = np.where(use[:, None], label, np.clip(learner(f), -1.0, 1.0)).astype(np.float32)
             obs, _, _, _ = venv.step(action)
             env_steps += int(active.sum())
-            started = np.flatnonzero(venv.task.t == 0)  # envs that auto-reset: a new episode for the expert
+            started = np.flatnonzero(venv.episode_starts)  # envs that auto-reset: a new episode for the expert
             if started.size:
-                expert.reset(slots=(started[:, None] * N + np.arange(N)).ravel())
+                expert.reset(slots=started)
+                inputs.reset(started)
         data_x, data_y = np.concatenate(X), np.concatenate(Y)
         # the data's statistics, held through RL: VecNormalize would move them with every rollout (exploring, the
         # policy visits other states), and the imitated network would see shifted inputs (measured: 38 % of the

@@ -62,6 +62,7 @@ from .train_config import (
     TRAIN_SPLIT,
     TrainConfigError,
     check_config,
+    input_spec,
     load_config,
     split_record,
     validation_overrides,
@@ -210,8 +211,10 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         args.saved = saved
         try:  # the run's own configuration
             args.cfg = {args.algo: saved["hyperparameters"], **{k: saved[k] for k in SAVED_TABLES}}
-            # keys added after a run was saved, with what that run did: no zero-centred residual, no imitation
+            # keys added after a run was saved, with what that run did: no zero-centred residual, no imitation, no
+            # observer estimates or command history among the inputs
             args.cfg["init"] = {"residual_at_zero": False, **args.cfg["init"]}
+            args.cfg["features"] = {"observer": False, "history": 0, **args.cfg["features"]}
             default_imitation = {**load_config(None)["imitation"], "expert": ""}
             recorded = {k: v for k, v in saved.get("imitation", {}).items() if k != "run"}
             args.cfg["imitation"] = {**default_imitation, **recorded}
@@ -290,7 +293,7 @@ def center_initial_action(model, algo: str, action: float) -> None:
     import torch
 
     with torch.no_grad():
-        if algo == "ppo":
+        if algo in ("ppo", "recurrent_ppo"):
             layer, bias = model.policy.action_net, action
         elif algo == "sac":
             layer, bias = model.actor.mu, float(np.arctanh(action))
@@ -307,28 +310,39 @@ def _features_wrapper():
     import numpy as np
     from stable_baselines3.common.vec_env import VecEnvWrapper
 
-    from agents.features import feature_dim, features
+    from agents.inputs import PolicyInputs
 
     class VecFeatures(VecEnvWrapper):
-        """The policy's observation features (``agents.features``) in place of the env's observations (also in
-        ``infos[i]["terminal_observation"]``), before normalisation."""
+        """The policy's inputs (``agents.inputs``: features, observer estimates, command history) in place of the
+        env's observations (also in ``infos[i]["terminal_observation"]``), before normalisation. Stateful inputs
+        of a slot are cleared when its env starts an episode; a slot that ends its episode on that step gets the
+        inputs of its terminal observation first."""
 
-        def __init__(self, venv, version: str, followers: int | None = None) -> None:
-            self.version = version
-            n = feature_dim(venv.observation_space.shape[0], version)
+        def __init__(self, venv, spec) -> None:
+            self.inputs = PolicyInputs(spec, venv.unwrapped)
+            n = spec.dim(venv.observation_space.shape[0])
             super().__init__(venv, observation_space=gymnasium.spaces.Box(-np.inf, np.inf, (n,), np.float32))
-            followers = venv.num_followers if followers is None else followers  # (SB3's wrappers pass it through)
-            self.groups = np.arange(venv.num_envs) // followers  # slot e N + n belongs to env e
 
         def reset(self):
-            return features(self.venv.reset(), self.version, self.groups)
+            obs = self.venv.reset()
+            self.inputs.reset()
+            return self.inputs(obs)
 
         def step_wait(self):
             obs, rew, done, infos = self.venv.step_wait()
-            for info in infos:
-                if "terminal_observation" in info:
-                    info["terminal_observation"] = features(info["terminal_observation"][None], self.version)[0]
-            return features(obs, self.version, self.groups), rew, done, infos
+            started = self.venv.unwrapped.episode_starts
+            restarted = np.flatnonzero(started)
+            if restarted.size:
+                ended = restarted[done[restarted]]
+                if ended.size:
+                    last = np.stack([infos[i]["terminal_observation"] for i in ended.tolist()])
+                    for i, row in zip(ended.tolist(), self.inputs(last, ended), strict=True):
+                        infos[i]["terminal_observation"] = row
+                self.inputs.reset(restarted)
+            out = self.inputs(obs)
+            for i in np.flatnonzero(done & ~started).tolist():  # ended, not restarted: the observation is terminal
+                infos[i]["terminal_observation"] = out[i].copy()
+            return out, rew, done, infos
 
     return VecFeatures
 
@@ -342,8 +356,9 @@ def make_envs(args, cfg: dict):
     norm = cfg["normalize"]
     stagger = cfg["vec"]["stagger_resets"]
     train = VecMonitor(task_vec_env(args, args.num_envs, cfg["env"], stagger_resets=stagger, split=TRAIN_SPLIT))
-    if cfg["features"]["version"]:
-        train = _features_wrapper()(train, cfg["features"]["version"])
+    spec = input_spec(cfg)
+    if spec.version or spec.stateful:
+        train = _features_wrapper()(train, spec)
     train.seed(args.seed)
     train = VecNormalize(
         train,
@@ -427,13 +442,12 @@ def main(argv: list[str] | None = None) -> Path:
     hyper = dict(cfg[args.algo])
     if args.algo == "td3":
         hyper["action_noise"] = NormalActionNoise(np.zeros(4), 0.1 * np.ones(4))
-    if args.algo == "ppo":  # a mini-batch no larger than a rollout (small --num-envs)
+    if args.algo in ("ppo", "recurrent_ppo"):  # a mini-batch no larger than a rollout (small --num-envs)
         hyper["batch_size"] = min(hyper.get("batch_size", 64), hyper.get("n_steps", 2048) * slots)
     if args.torch_threads is not None:
         torch.set_num_threads(args.torch_threads)
-    model = cls(
-        "MlpPolicy", train, seed=args.seed, tensorboard_log=str(out / "tb"), verbose=0, device=args.device, **hyper
-    )
+    policy = run_files.POLICY_ALIAS.get(args.algo, "MlpPolicy")
+    model = cls(policy, train, seed=args.seed, tensorboard_log=str(out / "tb"), verbose=0, device=args.device, **hyper)
     resumed_at = None
     if args.resume is not None:
         blob = run_files.read_policy(args.resume)
@@ -443,7 +457,7 @@ def main(argv: list[str] | None = None) -> Path:
     elif args.action_mode == "motors" and cfg["init"]["motors_at_hover"]:
         p = swarm_scenario(args.scenario, cfg["env"]).vehicle
         center_initial_action(model, args.algo, 2.0 * p.hover_thrust / p.max_thrust - 1.0)
-    elif args.action_mode == "residual" and args.algo != "ppo" and cfg["init"].get("residual_at_zero", False):
+    elif args.action_mode == "residual" and args.algo in ("sac", "td3") and cfg["init"].get("residual_at_zero", False):
         # SAC's and TD3's actors start with SB3's default output layer (corrections of several tenths of the range);
         # PPO's action net starts at a zero bias with weights of gain 0.01 already. A run saved before the key
         # existed was not centred: False
@@ -455,7 +469,7 @@ def main(argv: list[str] | None = None) -> Path:
         im = cfg["imitation"]
         venv = task_vec_env(args, im["num_envs"], cfg["env"], stagger_resets=True, split=TRAIN_SPLIT)
         log = (lambda *a: None) if args.no_progress else print
-        imitation, data = dagger(model, train, venv, im, cfg["features"]["version"], args.seed, log=log)
+        imitation, data = dagger(model, train, venv, im, input_spec(cfg), args.seed, log=log)
         anchor = anchor_callback(model, train, data, im)
     command = " ".join([sys.executable, "-m", "baselines.train", *(argv if argv is not None else sys.argv[1:])])
     if args.saved is None:
@@ -494,7 +508,7 @@ def main(argv: list[str] | None = None) -> Path:
             args,
             eval_freq=max(1, args.eval_freq // slots),
             out=out / "eval",
-            features=cfg["features"]["version"],
+            spec=input_spec(cfg),
             overrides=validation_overrides(cfg["env"]),
             resumed_at=resumed_at,
             same_returns=args.saved is None or "splits" in args.saved,
@@ -623,25 +637,27 @@ def _task_eval():
     import numpy as np
     from stable_baselines3.common.callbacks import BaseCallback
 
-    from agents.features import features
+    from agents.inputs import PolicyInputs
 
     from .batched_eval import run_batch
 
     class _ModelPolicy:
-        """The model in training as a batched policy: observations normalised with the current statistics."""
+        """The model in training as a batched policy on the eval env ``venv``: its inputs (``agents.inputs``)
+        normalised with the current statistics."""
 
-        def __init__(self, model, features: str, followers: int) -> None:
-            self.model, self.features = model, features  # the feature version, "" for the raw observation
-            self.followers = followers
+        def __init__(self, model, spec, venv) -> None:
+            self.model, self.inputs = model, PolicyInputs(spec, venv)
+            self.state, self.starts = None, np.ones(venv.num_envs, dtype=bool)  # a recurrent policy's LSTM state
 
         def reset(self, seed=None, slots=None) -> None:
-            pass
+            self.inputs.reset(slots)
+            self.starts[slice(None) if slots is None else slots] = True
 
         def act_array(self, obs, truth=None):
-            if self.features:
-                obs = features(obs, self.features, np.arange(obs.shape[0]) // self.followers)
-            x = self.model.get_vec_normalize_env().normalize_obs(obs)
-            return np.clip(self.model.predict(x, deterministic=True)[0], -1.0, 1.0)
+            x = self.model.get_vec_normalize_env().normalize_obs(self.inputs(obs))
+            actions, self.state = self.model.predict(x, state=self.state, episode_start=self.starts, deterministic=True)
+            self.starts[:] = False
+            return np.clip(actions, -1.0, 1.0)
 
     class TaskEval(BaseCallback):
         """Every ``eval_freq`` calls: the first ``--eval-episodes`` episodes of the validation split under the run's
@@ -662,13 +678,13 @@ def _task_eval():
             args,
             eval_freq: int,
             out: Path,
-            features: str,
+            spec,
             overrides: dict,
             resumed_at: int | None = None,
             same_returns: bool = True,
         ) -> None:
             super().__init__()
-            self.args, self.eval_freq, self.out, self.features = args, eval_freq, out, features
+            self.args, self.eval_freq, self.out, self.spec = args, eval_freq, out, spec
             self.overrides = overrides
             self.rows, self.results, self.lengths = (
                 ([], [], []) if resumed_at is None else _read_progress(out, resumed_at)
@@ -697,7 +713,7 @@ def _task_eval():
 
                 extra.update(action_mode="residual", base_policy=lambda v: agents.make(a.base, v))
             res = run_batch(
-                lambda v: _ModelPolicy(self.model, self.features, v.num_followers),
+                lambda v: _ModelPolicy(self.model, self.spec, v),
                 a.scenario,
                 a.eval_episodes,
                 seed=a.seed,

@@ -12,7 +12,7 @@ import tomllib
 from pathlib import Path
 
 DEFAULT_CONFIG = Path(__file__).with_name("configs") / "train.toml"
-ALGOS = ("ppo", "sac", "td3")
+ALGOS = ("ppo", "sac", "td3", "recurrent_ppo")
 TRAIN_SPLIT, EVAL_SPLIT = "train", "validation"
 """The splits (``swarm_env.splits``) of a run's training envs and of its held-out evaluations; the benchmark's
 episodes are the third, ``"test"`` (``baselines.plan.DEFAULT_SPLIT``)."""
@@ -108,6 +108,7 @@ HYPERPARAMETERS = {
     },
     "td3": {**_OFF_POLICY, "policy_delay": POS_INT, "target_policy_noise": NONNEG, "target_noise_clip": NONNEG},
 }
+HYPERPARAMETERS["recurrent_ppo"] = HYPERPARAMETERS["ppo"]  # sb3_contrib.RecurrentPPO takes PPO's arguments
 """SB3 keyword arguments a config's ``[ppo]``/``[sac]``/``[td3]`` table may set, with the kind of each value."""
 
 POLICY_KWARGS = {
@@ -116,12 +117,17 @@ POLICY_KWARGS = {
     "ortho_init": FLAG,
     "n_critics": POS_INT,
     "share_features_extractor": FLAG,
+    # recurrent_ppo (sb3_contrib.RecurrentPPO's MlpLstmPolicy)
+    "lstm_hidden_size": POS_INT,
+    "n_lstm_layers": POS_INT,
+    "shared_lstm": FLAG,
+    "enable_critic_lstm": FLAG,
 }
 SECTIONS = {
     "normalize": {"norm_obs": FLAG, "norm_reward": FLAG, "clip_obs": POSITIVE, "gamma": UNIT},
     "init": {"motors_at_hover": FLAG, "residual_at_zero": FLAG},
     "vec": {"stagger_resets": FLAG},
-    "features": {"version": ("features",)},
+    "features": {"version": ("features",), "observer": FLAG, "history": NONNEG_INT},
     "imitation": {
         "expert": ("expert",),
         "iterations": POS_INT,
@@ -235,3 +241,16 @@ def check_config(cfg: dict) -> None:
             raise TrainConfigError(f"[{name}] misses {missing}")
     if not isinstance(cfg.get("env", {}), dict):
         raise TrainConfigError(f"[env] must be a table, got env = {cfg['env']!r}")
+    from swarm_env.errors import ConfigError
+
+    try:
+        input_spec(cfg)
+    except ConfigError as e:
+        raise TrainConfigError(f"[features] {str(e).removeprefix('agents.inputs: ')}") from None
+
+
+def input_spec(cfg: dict):
+    """The policy inputs (:class:`agents.inputs.InputSpec`) of a merged config's ``[features]`` table."""
+    from agents.inputs import InputSpec
+
+    return InputSpec.of(cfg["features"])

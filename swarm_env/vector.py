@@ -356,6 +356,12 @@ class SwarmVecEnv(_Batched, VecEnv):
         """(E * N,) bool: the slots in an episode now (False: frozen after a crash, until their env resets)."""
         return self._active.reshape(self.num_envs).copy()
 
+    @property
+    def episode_starts(self) -> np.ndarray:
+        """(E * N,) bool: the slots whose env started a new episode with the last ``reset()`` or ``step()`` (their
+        observation is the episode's first; a policy with state per slot clears theirs)."""
+        return np.repeat(self.task.t == 0, self.num_followers)
+
     # ------------------------------------------------------------------ SB3 API
     def reset(self):
         seed, self._pending_seed = self._pending_seed, None

@@ -36,6 +36,10 @@ learning_starts = 64
 buffer_size = 2000
 batch_size = 32
 gradient_steps = 1
+[recurrent_ppo]
+n_steps = 16
+batch_size = 64
+n_epochs = 1
 """
 
 
@@ -55,7 +59,7 @@ def runs(tmp_path_factory) -> dict[str, Path]:
     cfg = root / "tiny.toml"
     cfg.write_text(TINY)
     out = {}
-    for algo in ("ppo", "sac", "td3"):
+    for algo in ("ppo", "sac", "td3", "recurrent_ppo"):
         run = root / algo
         train(
             "--algo",
@@ -111,7 +115,7 @@ def runs(tmp_path_factory) -> dict[str, Path]:
     return out
 
 
-@pytest.mark.parametrize("algo", ["ppo", "sac", "td3"])
+@pytest.mark.parametrize("algo", ["ppo", "sac", "td3", "recurrent_ppo"])
 def test_each_algorithm_trains_and_writes_the_run(runs, algo):
     run = runs[algo]
     cfg = json.loads((run / "config.json").read_text())
@@ -141,9 +145,10 @@ def test_saved_model_reloads_and_acts_like_the_trained_one(runs, algo):
         agents.load(runs[algo] / "model.zip", env)
     assert isinstance(a, agents.LearnedPolicy)
     from agents.features import VERSION, features
+    from agents.inputs import InputSpec
     from baselines.train import _features_wrapper
 
-    vec = _features_wrapper()(swarm_env.vec_env("nominal", num_envs=1), VERSION)  # the training run's observation
+    vec = _features_wrapper()(swarm_env.vec_env("nominal", num_envs=1), InputSpec(VERSION))  # the run's inputs
     stats = VecNormalize.load(str(runs[algo] / "vecnormalize.pkl"), vec)
     for _ in range(20):
         act_a, act_b, act_c = a.act(obs), b.act(obs), c.act(obs)
@@ -160,6 +165,44 @@ def test_saved_model_reloads_and_acts_like_the_trained_one(runs, algo):
     # a checkpoint loads with its own normalisation statistics
     ckpt = agents.load(runs[algo] / "checkpoints" / "rl_model_256_steps.pt", env)
     assert ckpt.num_timesteps == 256
+
+
+def test_recurrent_run_reloads_with_its_lstm_state_per_slot(runs):
+    """``--algo recurrent_ppo`` (sb3_contrib.RecurrentPPO): ``agents.load`` carries the LSTM state of every slot from
+    step to step, acting like sb3-contrib's own ``model.predict`` with its state (the dict face like the vec env);
+    ``reset(slots=...)`` restarts the state of those slots only."""
+    import pickle
+
+    from sb3_contrib import RecurrentPPO
+
+    from agents.inputs import InputSpec, PolicyInputs
+
+    run = runs["recurrent_ppo"]
+    assert json.loads((run / "config.json").read_text())["network"]["policy_class"] == "RecurrentActorCriticPolicy"
+    env, vec = swarm_env.parallel_env("nominal"), swarm_env.vec_env("nominal", num_envs=2)
+    pol, vpol = agents.load(run, env), agents.load(run, vec)
+    assert pol.recurrent and vpol._lstm[0].shape == (1, 4, 64)
+    model = RecurrentPPO.load(run / "model.zip", device="cpu")  # the tiny run's own pickles (a trusted folder)
+    with open(run / "vecnormalize.pkl", "rb") as f:
+        stats = pickle.load(f)
+    inputs = PolicyInputs(InputSpec("v2"), vec)
+    pilot, pilot_dict = agents.make("smo_ftc", vec), agents.make("smo_ftc", env)  # fly both the same way
+    obs, _ = env.reset(seed=4)
+    vec.seed(4)
+    vobs = vec.reset()
+    state, starts = None, np.ones(vec.num_envs, dtype=bool)
+    for t in range(40):
+        if t == 20:  # env 1 restarts its state (as after an auto-reset): the others keep theirs
+            vpol.reset(slots=[2, 3])
+            starts[2:] = True
+        act, vact = pol.act(obs), vpol.act_array(vobs)
+        ref, state = model.predict(stats.normalize_obs(inputs(vobs)), state, starts, deterministic=True)
+        starts[:] = False
+        np.testing.assert_allclose(vact, np.clip(ref, -1.0, 1.0), rtol=0, atol=1e-5)
+        np.testing.assert_allclose(np.stack([act[a] for a in env.possible_agents]), vact[:2], atol=1e-5)
+        obs, *_ = env.step(pilot_dict.act(obs))
+        vobs, *_ = vec.step(pilot.act_array(vobs))
+    assert np.abs(vpol._lstm[0]).max() > 0  # the state is carried (not zero at every step)
 
 
 def test_resume_continues_a_run_with_its_own_settings_and_progress(runs, tmp_path):
