@@ -5,6 +5,7 @@
     python -m baselines.bench_speed --only env      # the PettingZoo env
     python -m baselines.bench_speed --only policy   # per-agent-step cost of each policy
     python -m baselines.bench_speed --only vec      # the SB3 VecEnv (1024 envs x 2) against the ParallelEnv
+    python -m baselines.bench_speed --only ppo      # PPO's training samples/s beside SB3's own ceiling
 
 Counting follows ``../shared/peerbench`` so the figures compare with PyFlyt's and VMAS's: an
 agent-physics-step is one vehicle advanced by one physics substep; an agent-step one vehicle advanced
@@ -325,7 +326,104 @@ def bench_vec(seconds: float, repeats: int, emit) -> None:
     )
 
 
-SECTIONS = {"core": bench_core, "env": bench_env, "policy": bench_policy, "vec": bench_vec}
+def _zero_cost_vec_env(observation_space, action_space, num_envs: int):
+    """An SB3 VecEnv that costs nothing: zero observations, zero rewards, no episode end (SB3's ceiling)."""
+    from stable_baselines3.common.vec_env import VecEnv
+
+    class ZeroCost(VecEnv):
+        def __init__(self) -> None:
+            super().__init__(num_envs, observation_space, action_space)
+            self._obs = np.zeros((num_envs, *observation_space.shape), np.float32)
+            self._rew, self._done = np.zeros(num_envs, np.float32), np.zeros(num_envs, bool)
+            self._infos = [{} for _ in range(num_envs)]
+
+        def reset(self):
+            return self._obs.copy()
+
+        def step_async(self, actions) -> None:
+            pass
+
+        def step_wait(self):
+            return self._obs.copy(), self._rew.copy(), self._done.copy(), [{} for _ in self._infos]
+
+        def close(self) -> None:
+            pass
+
+        def get_attr(self, attr_name, indices=None):
+            return [None] * num_envs
+
+        def set_attr(self, attr_name, value, indices=None) -> None:
+            pass
+
+        def env_method(self, method_name, *args, indices=None, **kwargs):
+            return [None] * num_envs
+
+        def env_is_wrapped(self, wrapper_class, indices=None):
+            return [False] * num_envs
+
+    return ZeroCost()
+
+
+def bench_ppo(seconds: float, repeats: int, emit) -> None:
+    """PPO's end-to-end training throughput on the training stack of ``baselines.train`` (the vec env of
+    ``random_faults`` with its inputs wrapper, VecMonitor and VecNormalize; ``train.toml``'s PPO hyperparameters)
+    beside SB3's own ceiling: the same PPO over a VecEnv that costs nothing."""
+    import torch
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
+
+    import swarm_env
+    from agents.inputs import InputSpec
+
+    from .train import _features_wrapper
+    from .train_config import DEFAULT_CONFIG, load_config
+
+    CONFIGS = DEFAULT_CONFIG.parent
+
+    cfg = load_config(None)
+    hyper = dict(cfg["ppo"])
+    E, N = 1024, 2
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    spec = InputSpec.of(cfg["features"])
+    print(
+        f"\n== PPO training throughput: train.toml's PPO ({hyper['n_steps']} steps x {E * N} slots per rollout, "
+        f"{hyper['n_epochs']} epochs, minibatch {hyper['batch_size']}, MLP {hyper['policy_kwargs']['net_arch']}), "
+        f"1 torch thread =="
+    )
+    print("   samples/s of model.learn over whole rollouts+updates (the first one, compilation and warm-up, excluded);")
+    print("   the ceiling is the same PPO over a zero-cost VecEnv of the same spaces (SB3's own overheads, torch)")
+    rollout = hyper["n_steps"] * E * N
+    rates = {}
+    shipped = InputSpec.of(load_config(CONFIGS / "ppo_imitation.toml")["features"])
+    try:
+        envs = {}
+        for label, inputs in ((f"inputs {spec.version}", spec), (f"shipped ppo's inputs {shipped.version}", shipped)):
+            venv = swarm_env.vec_env("random_faults", num_envs=E, stagger_resets=True, split="train")
+            wrapped = _features_wrapper()(VecMonitor(venv), inputs)
+            envs[f"swarm_env vec_env, {label}"] = VecNormalize(wrapped, gamma=cfg["normalize"]["gamma"])
+        first = next(iter(envs.values()))
+        envs["zero-cost VecEnv (SB3 ceiling)"] = _zero_cost_vec_env(first.observation_space, first.action_space, E * N)
+        for name, env in envs.items():
+            model = PPO("MlpPolicy", env, seed=0, verbose=0, device="cpu", **hyper)
+            model.learn(total_timesteps=rollout, reset_num_timesteps=True)  # warm-up: one rollout and update
+
+            def work(model=model) -> int:
+                model.learn(total_timesteps=rollout, reset_num_timesteps=False)
+                return rollout
+
+            rates[name] = _timed(work, seconds, repeats)
+    finally:
+        torch.set_num_threads(threads)
+    ceil = rates.pop("zero-cost VecEnv (SB3 ceiling)")
+    print(f"{'VecEnv':>46} {'samples/s':>12} {'of ceiling':>11}")
+    for name, r in rates.items():
+        print(f"{name:>46} {r:>12,.0f} {r / ceil:>11.0%}")
+        emit(dict(bench="ppo", env=name, slots=E * N, samples_per_s=r, ceiling_samples_per_s=ceil))
+    print(f"{'zero-cost VecEnv (SB3 ceiling)':>46} {ceil:>12,.0f}")
+
+
+SECTIONS = {"core": bench_core, "env": bench_env, "policy": bench_policy, "vec": bench_vec, "ppo": bench_ppo}
 
 
 def main(argv: list[str] | None = None) -> None:
