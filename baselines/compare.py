@@ -11,7 +11,9 @@ as one batch. Prints one table per scenario: mean and 95 % bootstrap interval ov
 followers only, to the end of the episode; ``baselines.batched_eval``), the swarm formation RMSE (t >= 5 s)
 and the mean follower return; then the paired difference of each policy to ``--reference`` on the same
 episodes (negative: fewer crashes / smaller error than the reference), with its interval. ``policy=PATH``
-loads a training run (``agents.load``) under the name ``policy``. ``--reference`` must name one of the policies
+loads a training run (``agents.load``) under the name ``policy``; ``policy=RUN_A,RUN_B,RUN_C`` the training seeds of
+one recipe, each flown as ``policy[k]``, then their row: the mean of the seeds' means with a 95 % t-interval across
+seeds (``baselines.stats.across_seeds``). ``--reference`` must name one of the policies
 (default: ``smo_ftc`` when it is one, else the first); every argument is checked before anything runs or is
 written.
 """
@@ -50,46 +52,76 @@ def compare(
     the test split, the benchmark's episodes; ``None``, the plain seeds ``seed + k``, is deprecated)."""
     from .batched_eval import run_batch
     from .plan import check_split, make_policy, policy_name
-    from .stats import paired_difference
+    from .stats import across_seeds, paired_difference
 
     split = check_split(split, "compare")
     out: dict = {"episodes": episodes, "split": split, "seed": seed, "reference": reference, "scenarios": {}}
     for scenario in scenarios:
         per: dict = {}
+        groups: dict[str, list[str]] = {}
         for spec in policies:
             name = policy_name(spec)
-            t0 = time.perf_counter()
-            res = run_batch(lambda v, spec=spec: make_policy(spec, v), scenario, episodes, seed=seed, split=split)
-            per[name] = {
-                "per_episode": {k: v.tolist() for k, v in res.per_episode().items()},
-                "summary": res.summary(),
-                "wall_s": time.perf_counter() - t0,
-                "us_per_agent_step": 1e6 * res.wall_s / max(res.agent_steps, 1),
-            }
+            seeds = seed_runs(spec)
+            if len(seeds) > 1:
+                groups[name] = [f"{name}[{k}]" for k in range(len(seeds))]
+            for flown, sub in zip(groups.get(name, [name]), seeds, strict=True):
+                t0 = time.perf_counter()
+                res = run_batch(lambda v, sub=sub: make_policy(sub, v), scenario, episodes, seed=seed, split=split)
+                per[flown] = {
+                    "per_episode": {k: v.tolist() for k, v in res.per_episode().items()},
+                    "summary": res.summary(),
+                    "wall_s": time.perf_counter() - t0,
+                    "us_per_agent_step": 1e6 * res.wall_s / max(res.agent_steps, 1),
+                }
         if reference in per:
             ref = per[reference]["per_episode"]
             for r in per.values():
                 r["vs_reference"] = {k: paired_difference(r["per_episode"][k], ref[k]) for k, *_ in METRICS}
+        for name, members in groups.items():  # the seeds of one recipe: their means, a t-interval across seeds
+            rows = [per[m] for m in members]
+            agg = {"seeds": members, "wall_s": sum(r["wall_s"] for r in rows)}
+            agg["summary"] = {k: across_seeds([r["summary"][k][0] for r in rows]) for k, *_ in METRICS}
+            if reference in per:
+                agg["vs_reference"] = {k: across_seeds([r["vs_reference"][k][0] for r in rows]) for k, *_ in METRICS}
+            per[name] = agg
         out["scenarios"][scenario] = per
     return out
+
+
+def seed_runs(spec: str) -> list[str]:
+    """The policy specs of ``spec``: ``name=RUN_A,RUN_B,...`` (the training seeds of one recipe) gives one
+    ``name=RUN`` per run; any other spec itself."""
+    if "=" not in spec:
+        return [spec]
+    name, paths = spec.split("=", 1)
+    return [f"{name}={p}" for p in paths.split(",") if p]
 
 
 def table(result: dict) -> str:
     lines = []
     ref = result["reference"]
+    seeds_note = (
+        "; a recipe's row over its training seeds `name[k]`: the mean of the seeds' means [95 % t-interval across "
+        "seeds]"
+    )
     n, split = result["episodes"], result.get("split")
     if split is None:
         which = f"seeds {result['seed']}..{result['seed'] + n - 1}"
     else:
         which = f"episodes 0..{n - 1} of the {split} split, seed {result['seed']}"
     for scenario, per in result["scenarios"].items():
-        lines.append(f"\n### {scenario}: {n} episodes, {which} (mean [95 % bootstrap] over episodes)\n")
+        grouped = any("seeds" in r for r in per.values())
+        lines.append(
+            f"\n### {scenario}: {n} episodes, {which} (mean [95 % bootstrap] over episodes"
+            f"{seeds_note if grouped else ''})\n"
+        )
         head = ["policy", *(label for _, label, *_ in METRICS), "wall [s]"]
         lines.append("| " + " | ".join(head) + " |")
         lines.append("|" + "---|" * len(head))
         for name, r in per.items():
             cells = [_fmt(r["summary"][k], s, f) for k, _, s, f in METRICS]
-            lines.append(f"| {name} | " + " | ".join(cells) + f" | {r['wall_s']:.1f} |")
+            label = f"**{name}** ({len(r['seeds'])} seeds)" if "seeds" in r else name
+            lines.append(f"| {label} | " + " | ".join(cells) + f" | {r['wall_s']:.1f} |")
         if ref in per:
             lines.append(f"\npaired difference to {ref} (same episodes; negative = fewer crashes / smaller error):\n")
             lines.append("| " + " | ".join(head[:-1]) + " |")
@@ -97,13 +129,16 @@ def table(result: dict) -> str:
             for name, r in per.items():
                 if name != ref:
                     cells = [_fmt(r["vs_reference"][k], s, f) for k, _, s, f in METRICS]
-                    lines.append(f"| {name} - {ref} | " + " | ".join(cells) + " |")
+                    label = f"**{name}** ({len(r['seeds'])} seeds)" if "seeds" in r else name
+                    lines.append(f"| {label} - {ref} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 
 def main(argv: list[str] | None = None) -> dict:
     ap = argparse.ArgumentParser(prog="python -m baselines.compare", description=__doc__.splitlines()[0])
-    ap.add_argument("--policies", nargs="+", required=True, help="names (agents.POLICIES) or name=RUN_PATH")
+    ap.add_argument(
+        "--policies", nargs="+", required=True, help="names (agents.POLICIES), name=RUN_PATH or name=RUN_A,RUN_B,..."
+    )
     ap.add_argument("--scenarios", nargs="+", default=["random_faults", "severe_faults"])
     ap.add_argument("--episodes", type=positive_int, default=100)
     ap.add_argument("--seed", type=seed, default=0, help="episode k: the --split's episode k under this seed")
@@ -117,7 +152,7 @@ def main(argv: list[str] | None = None) -> dict:
     args = ap.parse_args(argv)
     from .plan import check_specs, policy_name
 
-    check_specs(ap, args.policies, args.scenarios)
+    check_specs(ap, args.policies, args.scenarios, seeds=True)
     names = [policy_name(p) for p in args.policies]
     if args.reference is None:
         args.reference = "smo_ftc" if "smo_ftc" in names else names[0]

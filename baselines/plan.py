@@ -90,9 +90,10 @@ def check_split(split, where: str):
     return str(split_value(split))
 
 
-def check_specs(ap: argparse.ArgumentParser, policies, scenarios) -> None:
+def check_specs(ap: argparse.ArgumentParser, policies, scenarios, seeds: bool = False) -> None:
     """Argparse errors for unknown policies or scenarios, missing run paths and repeated names (shared by the
-    evaluation and comparison commands)."""
+    evaluation and comparison commands); ``seeds``: ``NAME=RUN_A,RUN_B`` (the training seeds of one recipe) is
+    allowed, each run checked."""
     import agents
     import swarm_env
 
@@ -103,10 +104,10 @@ def check_specs(ap: argparse.ArgumentParser, policies, scenarios) -> None:
     for spec in policies:
         if "=" in spec:
             name, path = spec.split("=", 1)
-            if not name or not Path(path).exists():
-                ap.error(
-                    f"{spec!r}: no run at {path}; expected NAME=RUN_PATH with an existing run folder or model .zip"
-                )
+            for one in path.split(",") if seeds else [path]:
+                if not name or not Path(one).exists():
+                    what = "NAME=RUN_PATH or NAME=RUN_A,RUN_B,... (seeds)" if seeds else "NAME=RUN_PATH"
+                    ap.error(f"{spec!r}: no run at {one}; expected {what} with existing run folders or model .zip")
         elif spec not in agents.POLICIES:
             ap.error(f"unknown policy {spec!r}; valid: {', '.join(agents.POLICIES)} or NAME=RUN_PATH")
     for s in scenarios:

@@ -6,6 +6,9 @@ percentiles over ``BOOTSTRAP_RESAMPLES`` resamples of the episodes with replacem
 generator (reruns give the same interval). A rate's interval stays within [0, 1]. Two policies flown on the same
 seeds are compared by the bootstrap of the per-episode difference (:func:`paired_difference`): the pairing
 removes the episode-to-episode variance both share.
+
+Across training seeds (a few runs of one recipe, each flown on the same episodes) the seeds' means are reported
+with a Student-t interval (:func:`across_seeds`): the seeds are the sample there, not the episodes.
 """
 
 from __future__ import annotations
@@ -48,3 +51,20 @@ def paired_difference(a, b, level: float = 0.95) -> tuple[float, float, float]:
     a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
     ok = np.isfinite(a) & np.isfinite(b)
     return mean_ci(a[ok] - b[ok], level)
+
+
+def across_seeds(values, level: float = 0.95) -> tuple[float, float, float]:
+    """``(mean, low, high)`` over training seeds: the mean of the seeds' values (each a seed's mean over the same
+    episodes) and its Student-t interval with ``n - 1`` degrees of freedom, the interval RL papers report over a few
+    seeds (a bootstrap of 3 values would be degenerate). NaN for no value; one value collapses to itself."""
+    from scipy import stats as st
+
+    v = np.asarray(values, dtype=float)
+    v = v[np.isfinite(v)]
+    if v.size == 0:
+        return (math.nan, math.nan, math.nan)
+    m = float(v.mean())
+    if v.size < 2:
+        return (m, m, m)
+    half = float(st.t.ppf((1 + level) / 2, v.size - 1) * v.std(ddof=1) / math.sqrt(v.size))
+    return (m, m - half, m + half)

@@ -7,6 +7,7 @@ import subprocess
 import sys
 
 import numpy as np
+import pytest
 from _guards import HANG_GUARD_S
 
 from baselines.paper import FIGURES, figures
@@ -65,3 +66,29 @@ def test_leaderboard_tables_every_policy_on_every_scenario_with_the_learned_budg
     b = budget("ppo")
     assert b["steps"] > 1e7 and b["minutes"] > 10 and "baselines.train" in b["command"]
     assert f"| ppo | {b['steps'] / 1e6:.1f} M |" in text
+
+
+def test_learning_curve_bands_span_the_seeds(tmp_path):
+    """``baselines.learning_curve``: the seeds of one recipe (runs joined by commas) as their mean and range on a
+    common axis, each seed interpolated linearly; a figure with both axes (steps, minutes) is written."""
+    from baselines.learning_curve import main, seed_band
+
+    a = (np.array([0.0, 2.0, 4.0]), np.array([0.0, 2.0, 4.0]))
+    b = (np.array([1.0, 3.0]), np.array([3.0, 1.0]))
+    x, mean, low, high = seed_band([a, b], points=5)
+    np.testing.assert_allclose(x, [1.0, 1.5, 2.0, 2.5, 3.0])  # from the latest start to the earliest end
+    np.testing.assert_allclose(mean, [(1 + 3) / 2, (1.5 + 2.5) / 2, 2.0, (2.5 + 1.5) / 2, (3 + 1) / 2])
+    np.testing.assert_allclose(low, [1.0, 1.5, 2.0, 1.5, 1.0])
+    np.testing.assert_allclose(high, [3.0, 2.5, 2.0, 2.5, 3.0])
+    runs = []
+    for k in range(3):
+        run = tmp_path / f"r{k}" / "eval"
+        run.mkdir(parents=True)
+        rows = [f"{s},{10 * s},{9 * s},{500 + 10 * s + k},0.{k},0.{2 + k}" for s in (1, 2, 3)]
+        text = "timesteps,wall_s,train_s,return,crash_rate,formation_rmse_m\n" + "\n".join(rows) + "\n"
+        (run / "progress.csv").write_text(text)
+        runs.append(str(run.parent))
+    out = main([",".join(runs[:2]), runs[2], "--labels", "two seeds", "one", "--out", str(tmp_path / "c.png")])
+    assert out.is_file() and out.stat().st_size > 10_000
+    with pytest.raises(SystemExit):
+        main([",".join(runs), "--labels", "a", "b", "--out", str(tmp_path / "d.png")])

@@ -221,6 +221,24 @@ def test_compare_cli_table_paired_differences_and_argument_errors(tmp_path, caps
         assert res.returncode == 2 and message in res.stderr, (args, res.stderr[-300:])
 
 
+def test_compare_reports_the_seeds_of_one_recipe_and_their_mean(capsys):
+    """``name=RUN_A,RUN_B``: each run flown as ``name[k]`` on the same episodes, then the recipe's row: the mean of
+    the seeds' means with a t-interval across seeds (here one model twice: the interval collapses to the mean)."""
+    from agents.learned import shipped_model
+    from baselines.compare import main
+
+    run = shipped_model("ppo")
+    result = main(["--policies", "smo_ftc", f"ppo={run},{run}", "--scenarios", "nominal", "--episodes", "2"])
+    per = result["scenarios"]["nominal"]
+    assert per["ppo"]["seeds"] == ["ppo[0]", "ppo[1]"]
+    one = per["ppo[0]"]["summary"]["formation_rmse_m"][0]
+    assert per["ppo[1]"]["summary"]["formation_rmse_m"][0] == one
+    assert per["ppo"]["summary"]["formation_rmse_m"] == (one, one, one)
+    d = per["ppo[0]"]["vs_reference"]["formation_rmse_m"][0]
+    assert per["ppo"]["vs_reference"]["formation_rmse_m"] == (d, d, d)
+    assert "| **ppo** (2 seeds) - smo_ftc |" in capsys.readouterr().out
+
+
 def test_v3_features_add_the_nearest_swarm_mate_by_its_definition():
     """v3 = v2 + the nearest other follower of the same env (groups), weighted by proximity w = max(0, 1 - d / R),
     in the vehicle's yaw frame; 0 without a swarm-mate (a row alone, or one beyond R)."""

@@ -357,6 +357,14 @@ def test_bootstrap_interval():
     assert hi - lo == pytest.approx(2 * half, rel=0.15)
 
 
+def test_across_seeds_is_the_student_t_interval_of_the_seeds_means():
+    m, lo, hi = stats.across_seeds([1.0, 2.0, 3.0, np.nan])
+    half = 4.302652729911275 / math.sqrt(3)  # t(0.975, 2 dof) s / sqrt(n), s = 1
+    assert m == 2.0 and lo == pytest.approx(2.0 - half) and hi == pytest.approx(2.0 + half)
+    assert stats.across_seeds([5.0]) == (5.0, 5.0, 5.0)
+    assert math.isnan(stats.across_seeds([])[0])
+
+
 def test_moved_names_still_work_and_warn():
     from baselines import metrics, plan
 
