@@ -80,9 +80,17 @@ def compare(
         for name, members in groups.items():  # the seeds of one recipe: their means, a t-interval across seeds
             rows = [per[m] for m in members]
             agg = {"seeds": members, "wall_s": sum(r["wall_s"] for r in rows)}
-            agg["summary"] = {k: across_seeds([r["summary"][k][0] for r in rows]) for k, *_ in METRICS}
+            # a rate stays in [0, 1] (its difference in [-1, 1]), as the bootstrap keeps it
+            rate = {k: k.endswith("crash_rate") for k, *_ in METRICS}
+            agg["summary"] = {
+                k: across_seeds([r["summary"][k][0] for r in rows], bounds=(0.0, 1.0) if rate[k] else None)
+                for k, *_ in METRICS
+            }
             if reference in per:
-                agg["vs_reference"] = {k: across_seeds([r["vs_reference"][k][0] for r in rows]) for k, *_ in METRICS}
+                agg["vs_reference"] = {
+                    k: across_seeds([r["vs_reference"][k][0] for r in rows], bounds=(-1.0, 1.0) if rate[k] else None)
+                    for k, *_ in METRICS
+                }
             per[name] = agg
         out["scenarios"][scenario] = per
     return out

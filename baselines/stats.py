@@ -53,10 +53,11 @@ def paired_difference(a, b, level: float = 0.95) -> tuple[float, float, float]:
     return mean_ci(a[ok] - b[ok], level)
 
 
-def across_seeds(values, level: float = 0.95) -> tuple[float, float, float]:
+def across_seeds(values, level: float = 0.95, bounds: tuple[float, float] | None = None) -> tuple[float, float, float]:
     """``(mean, low, high)`` over training seeds: the mean of the seeds' values (each a seed's mean over the same
     episodes) and its Student-t interval with ``n - 1`` degrees of freedom, the interval RL papers report over a few
-    seeds (a bootstrap of 3 values would be degenerate). NaN for no value; one value collapses to itself."""
+    seeds (a bootstrap of 3 values would be degenerate), clipped to ``bounds`` (a rate's ``(0, 1)``). NaN for no
+    value; one value collapses to itself."""
     from scipy import stats as st
 
     v = np.asarray(values, dtype=float)
@@ -67,4 +68,7 @@ def across_seeds(values, level: float = 0.95) -> tuple[float, float, float]:
     if v.size < 2:
         return (m, m, m)
     half = float(st.t.ppf((1 + level) / 2, v.size - 1) * v.std(ddof=1) / math.sqrt(v.size))
-    return (m, m - half, m + half)
+    lo, hi = m - half, m + half
+    if bounds is not None:
+        lo, hi = max(lo, bounds[0]), min(hi, bounds[1])
+    return (m, lo, hi)

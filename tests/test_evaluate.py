@@ -362,6 +362,7 @@ def test_across_seeds_is_the_student_t_interval_of_the_seeds_means():
     half = 4.302652729911275 / math.sqrt(3)  # t(0.975, 2 dof) s / sqrt(n), s = 1
     assert m == 2.0 and lo == pytest.approx(2.0 - half) and hi == pytest.approx(2.0 + half)
     assert stats.across_seeds([5.0]) == (5.0, 5.0, 5.0)
+    assert stats.across_seeds([0.0, 0.1, 0.5], bounds=(0.0, 1.0))[1] == 0.0  # a rate's interval stays in [0, 1]
     assert math.isnan(stats.across_seeds([])[0])
 
 
