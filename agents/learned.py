@@ -296,6 +296,8 @@ class LearnedResidualPolicy(Policy):
 
     def reset(self, seed: int | None = None, slots=None) -> None:
         super().reset(seed=seed, slots=slots)
+        if getattr(self, "learned", None) is not None:  # its inputs' state (observer, history), its LSTM
+            self.learned.reset(seed=seed, slots=slots)
         if getattr(self, "base", None) is not None:
             self.base.reset(seed=seed, slots=slots)
 

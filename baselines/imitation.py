@@ -45,9 +45,8 @@ def dagger(model, train_env, venv, im: dict, spec, seed: int, log=print) -> dict
     """Fit ``model``'s policy (SB3 PPO, motors mode) to the expert ``im["expert"]`` (an ``agents`` policy name) by
     DAgger on ``venv`` (a ``swarm_env.vec_env`` of the training scenario on the training split, staggered; closed
     here), ``im`` the ``[imitation]`` table, ``spec`` the run's inputs (:class:`agents.inputs.InputSpec`);
-    ``train_env`` is the run's
-    ``VecNormalize`` (its observation statistics are set to the data's). Returns the record kept in the run's
-    ``config.json`` (samples, environment steps, seconds, the losses)."""
+    ``train_env`` is the run's ``VecNormalize`` (its observation statistics are set to the data's). Returns the
+    record kept in the run's ``config.json`` (samples, environment steps, seconds, the losses)."""
     import torch
 
     import agents

@@ -209,3 +209,24 @@ def test_a_run_with_observer_and_history_reloads_and_acts_alike_on_both_faces(tm
         capture_output=True, text=True, timeout=HANG_GUARD_S,
     )  # fmt: skip
     assert res.returncode == 2 and "[features] history must be an integer in 0..16, got 40" in res.stderr
+
+
+def test_the_shipped_residual_clears_its_inputs_with_the_policy():
+    """``ppo_residual`` observes the observer's estimates: ``reset()`` clears them with the base policy's state, so
+    a second episode is flown exactly as by a fresh policy (a stale fault flag would change its corrections)."""
+    fault = FaultSpec(vehicle=0, motor="rear", kind="loss_of_effectiveness", magnitude=0.5, onset_s=0.5)
+    env = swarm_env.parallel_env("nominal", faults=(fault,))
+    used = agents.make("ppo_residual", env)
+    assert used.learned.input_spec.observer
+    obs, _ = env.reset(seed=1)
+    for _ in range(100):
+        obs, *_ = env.step(used.act(obs))
+    assert used.learned.inputs.observer.detected[0].any()
+    obs, _ = env.reset(seed=2)
+    used.reset()
+    fresh = agents.make("ppo_residual", env)
+    for _ in range(20):
+        a, b = used.act(obs), fresh.act(obs)
+        for agent in a:
+            np.testing.assert_array_equal(a[agent], b[agent])
+        obs, *_ = env.step(a)
