@@ -45,7 +45,8 @@ from swarm_env.errors import ConfigError
 from swarm_env.params import MOTOR_NAMES
 
 from .compensation import LAM_DEAD
-from .features import VERSIONS, feature_dim, features
+from .features import _check as check_version
+from .features import feature_dim, features
 from .observation import applied_thrust, split_observation
 from .quad_model import Y_DIM
 from .quad_observer import QuadReducedOrderSMO
@@ -69,11 +70,8 @@ class InputSpec:
     history: int = 0
 
     def __post_init__(self) -> None:
-        if self.version not in ("", *VERSIONS):
-            raise ConfigError(
-                f"agents.inputs: unknown feature version {self.version!r}; this version of agents has "
-                f"{['', *sorted(VERSIONS)]} (a model trained with another one must be retrained)"
-            )
+        if self.version:
+            check_version(self.version)
         if not isinstance(self.observer, bool):
             raise ConfigError(f"agents.inputs: observer must be true or false, got {self.observer!r}")
         h = self.history
@@ -179,8 +177,8 @@ class PolicyInputs:
         if fresh.any():
             self.history[idx[fresh]] = cmd[fresh][:, None, :]
             self.fresh[idx] = False
-        out = self.history[idx].reshape(idx.size, -1).copy()
-        hist = self.history[idx]
+        hist = self.history[idx]  # (a copy: fancy indexing)
+        out = hist.reshape(idx.size, -1).copy()
         hist[:, 1:] = hist[:, :-1]
         hist[:, 0] = cmd
         self.history[idx] = hist

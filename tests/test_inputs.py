@@ -10,6 +10,7 @@ import sys
 
 import numpy as np
 import pytest
+from _faces import assert_faces_act_alike
 from _guards import HANG_GUARD_S
 
 import agents
@@ -192,15 +193,8 @@ def test_a_run_with_observer_and_history_reloads_and_acts_alike_on_both_faces(tm
     vec = swarm_env.vec_env("nominal", num_envs=1, faults=(fault,))
     pol, vpol = agents.load(run, env), agents.load(run, vec)
     assert pol.input_spec == InputSpec("v3", observer=True, history=2)
-    pilot, vpilot = agents.make("smo_ftc", env), agents.make("smo_ftc", vec)  # fly (the tiny model would crash)
-    obs, _ = env.reset(seed=4)
-    vec.seed(4)
-    vobs = vec.reset()
-    for _ in range(60):
-        act, vact = pol.act(obs), vpol.act_array(vobs)
-        np.testing.assert_allclose(np.stack([act[a] for a in env.possible_agents]), vact, atol=1e-6)
-        obs, *_ = env.step(pilot.act(obs))
-        vobs, *_ = vec.step(vpilot.act_array(vobs))
+    pilots = agents.make("smo_ftc", env), agents.make("smo_ftc", vec)  # fly (the tiny model would crash)
+    assert_faces_act_alike(pol, vpol, env, vec, steps=60, seed=4, pilots=pilots)
     assert pol.inputs.observer.detected[1].any()  # the fault was seen: the estimates took part
     bad = tmp_path / "bad.toml"
     bad.write_text("[features]\nhistory = 40\n")

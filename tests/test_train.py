@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from _faces import assert_faces_act_alike
 from _guards import HANG_GUARD_S
 
 import agents
@@ -699,11 +700,4 @@ def test_shipped_ppo_sees_its_swarm_mate_alike_on_both_faces():
     vec = swarm_env.vec_env("nominal", num_envs=1)
     pol, vpol = agents.make("ppo", env), agents.make("ppo", vec)
     assert pol.feature_version == "v3"
-    obs, _ = env.reset(seed=4)
-    vec.seed(4)
-    vobs = vec.reset()
-    for _ in range(50):
-        act, vact = pol.act(obs), vpol.act_array(vobs)
-        np.testing.assert_allclose(np.stack([act[a] for a in env.possible_agents]), vact, atol=1e-6)
-        obs, *_ = env.step(act)
-        vobs, *_ = vec.step(vact)
+    assert_faces_act_alike(pol, vpol, env, vec, steps=50, seed=4)
