@@ -395,7 +395,7 @@ def bench_ppo(seconds: float, repeats: int, emit) -> None:
     print("   the ceiling is the same PPO over a zero-cost VecEnv of the same spaces (SB3's own overheads, torch)")
     rollout = hyper["n_steps"] * E * N
     rates = {}
-    shipped = InputSpec.of(load_config(CONFIGS / "ppo_imitation.toml")["features"])
+    shipped = InputSpec.of(load_config(CONFIGS / "ppo_generalist.toml")["features"])
     try:
         envs = {}
         for label, inputs in ((f"inputs {spec.version}", spec), (f"shipped ppo's inputs {shipped.version}", shipped)):

@@ -40,6 +40,7 @@ IMITATION_KEYS = (
     "beta",
     "critic_rollouts",
     "anchor_steps",
+    "scenarios",
 )
 """The keys of the ``[imitation]`` table (``baselines/configs/train.toml``)."""
 
@@ -48,27 +49,23 @@ FROZEN_COUNT = 1e12
 """The sample count the imitation's observation statistics are given (RL's updates then leave them in place)."""
 
 
-def dagger(model, train_env, venv, im: dict, spec, seed: int, log=print) -> dict:
+def dagger(model, train_env, venvs, im: dict, spec, seed: int, log=print) -> dict:
     """Fit ``model``'s policy (SB3 PPO, motors mode) to the expert ``im["expert"]`` (an ``agents`` policy name) by
-    DAgger on ``venv`` (a ``swarm_env.vec_env`` of the training scenario on the training split, staggered; closed
-    here), ``im`` the ``[imitation]`` table, ``spec`` the run's inputs (:class:`agents.inputs.InputSpec`);
-    ``train_env`` is the run's ``VecNormalize`` (its observation statistics are set to the data's). Returns the
-    record kept in the run's ``config.json`` (samples, environment steps, seconds, the losses)."""
+    DAgger on ``venvs``: ``swarm_env.vec_env`` s on the training split, staggered (closed here), the training
+    scenario's first and then one per scenario of ``im["scenarios"]`` (one ``venv`` alone is the training scenario's).
+    ``im`` is the ``[imitation]`` table, ``spec`` the run's inputs (:class:`agents.inputs.InputSpec`);
+    ``train_env`` is the run's ``VecNormalize`` (its observation statistics are set to the data's). Every env flies
+    the same iterations side by side; a ground robot's slots (a mixed formation's Qbot2) fly the expert throughout
+    and give no sample (the network flies quadrotors' motors). Returns the record kept in the run's
+    ``config.json`` (samples, environment steps, seconds, the losses) and the data."""
     import torch
 
-    import agents
-    from agents.inputs import PolicyInputs
-
-    N = venv.num_followers
-    inputs = PolicyInputs(spec, venv)
-    venv.seed(seed)
-    expert = agents.make(im["expert"], venv)
-    obs = venv.reset()
-    expert.reset(seed=seed)
-    rng = np.random.default_rng([seed, 0xDA66E5])
+    if not isinstance(venvs, (list, tuple)):
+        venvs = [venvs]
     policy = model.policy
     device = policy.device
     norm = train_env.obs_rms
+    streams = [_Stream(venv, im, spec, seed, k) for k, venv in enumerate(venvs)]
     X, Y, losses = [], [], []
     env_steps = 0
     t0 = time.perf_counter()
@@ -83,24 +80,8 @@ def dagger(model, train_env, venv, im: dict, spec, seed: int, log=print) -> dict
     for it in range(im["iterations"]):
         beta = 1.0 if it == 0 else im["beta"] ** it
         for _ in range(im["steps"]):
-            active = venv.in_episode
-            label = expert.act_array(obs, truth=_truth(venv) if expert.privileged else None)
-            if not im["expert_integrators"]:
-                expert.clear_integrators()  # a Markov expert: no windup where the network flies
-            f = inputs(obs)
-            X.append(f[active])
-            Y.append(label[active])
-            if it == 0:
-                action = label
-            else:
-                use = np.repeat(rng.random(venv.num_sim_envs) < beta, N)
-                action = np.where(use[:, None], label, np.clip(learner(f), -1.0, 1.0)).astype(np.float32)
-            obs, _, _, _ = venv.step(action)
-            env_steps += int(active.sum())
-            started = np.flatnonzero(venv.episode_starts)  # envs that auto-reset: a new episode for the expert
-            if started.size:
-                expert.reset(slots=started)
-                inputs.reset(started)
+            for st in streams:
+                env_steps += st.step(it, beta, learner, X, Y)
         data_x, data_y = np.concatenate(X), np.concatenate(Y)
         # the data's statistics, held through RL: VecNormalize would move them with every rollout (exploring, the
         # policy visits other states), and the imitated network would see shifted inputs (measured: 38 % of the
@@ -122,7 +103,8 @@ def dagger(model, train_env, venv, im: dict, spec, seed: int, log=print) -> dict
             full = float(((policy.get_distribution(xt).distribution.mean - yt) ** 2).mean())
         losses.append(full)
         log(f"imitation: iteration {it}, beta {beta:.3f}, {n} samples, mean squared error {full:.4f}")
-    venv.close()
+    for st in streams:
+        st.venv.close()
     record = {
         "expert": im["expert"],
         "iterations": im["iterations"],
@@ -182,6 +164,52 @@ def anchor_callback(model, train_env, data, im: dict):
                 self.optimizer.step()
 
     return Anchor()
+
+
+class _Stream:
+    """One venv of the DAgger loop: its expert, the policy inputs, the current observation and the coin that picks,
+    env by env, who flies (stream ``k`` draws from its own generator, so the training scenario's stream, ``k = 0``,
+    flies the same episodes with the same choices whatever the other streams)."""
+
+    def __init__(self, venv, im: dict, spec, seed: int, k: int) -> None:
+        import agents
+        from agents.inputs import PolicyInputs
+
+        self.venv, self.im, self.N = venv, im, venv.num_followers
+        self.inputs = PolicyInputs(spec, venv)
+        venv.seed(seed)
+        self.expert = agents.make(im["expert"], venv)
+        self.obs = venv.reset()
+        self.expert.reset(seed=seed)
+        self.rng = np.random.default_rng([seed, 0xDA66E5] if k == 0 else [seed, 0xDA66E5, k])
+        ground = np.asarray(venv.config.ground_followers, dtype=bool)
+        self.ground = np.tile(ground, venv.num_sim_envs)  # slot e N + n is follower n of env e
+        self.mixed = bool(ground.any())
+
+    def step(self, it: int, beta: float, learner, X: list, Y: list) -> int:
+        """One control step: label every slot, record the quadrotors' samples, fly; returns the agent-steps."""
+        venv, expert, obs = self.venv, self.expert, self.obs
+        active = venv.in_episode
+        label = expert.act_array(obs, truth=_truth(venv) if expert.privileged else None)
+        if not self.im["expert_integrators"]:
+            expert.clear_integrators()  # a Markov expert: no windup where the network flies
+        f = self.inputs(obs)
+        keep = active & ~self.ground if self.mixed else active
+        X.append(f[keep])
+        Y.append(label[keep])
+        if it == 0:
+            action = label
+        else:
+            use = np.repeat(self.rng.random(venv.num_sim_envs) < beta, self.N)
+            if self.mixed:
+                use |= self.ground
+            action = np.where(use[:, None], label, np.clip(learner(f), -1.0, 1.0)).astype(np.float32)
+        self.obs, _, _, _ = venv.step(action)
+        started = np.flatnonzero(venv.episode_starts)  # envs that auto-reset: a new episode for the expert
+        if started.size:
+            expert.reset(slots=started)
+            self.inputs.reset(started)
+        return int(active.sum())
 
 
 def _truth(venv) -> dict:

@@ -49,7 +49,8 @@ def recipe(cfg: dict) -> dict:
     """What the training seeds of one recipe share, from a run's config.json ``cfg``: its command without the
     interpreter and :data:`RUN_ARGUMENTS`, the resolved :data:`RECIPE_TABLES`, its inputs
     (:class:`agents.inputs.InputSpec`) and its ``[imitation]`` table without the run's record (a run of an older
-    version, without ``expert_integrators``, imitated an expert whose integrators ran: ``True``). The same command
+    version, without ``expert_integrators``, imitated an expert whose integrators ran: ``True``; one without
+    ``scenarios`` flew its training scenario alone: ``[]``). The same command
     under other defaults is another recipe."""
     from agents.inputs import InputSpec
 
@@ -64,6 +65,7 @@ def recipe(cfg: dict) -> dict:
     imitation = {k: v for k, v in (cfg.get("imitation") or {}).items() if k != "run"}
     if imitation.get("expert"):
         imitation.setdefault("expert_integrators", True)
+        imitation.setdefault("scenarios", [])
     return {
         "command": " ".join(words),
         **{k: cfg.get(k) for k in RECIPE_TABLES},

@@ -247,6 +247,12 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
             f"fitted to the expert's motor commands); got --algo {args.algo} --action-mode {args.action_mode}: set "
             f'expert = "" or train PPO in motors mode'
         )
+    extra = args.cfg["imitation"]["scenarios"]
+    if expert and args.scenario in extra:
+        ap.error(
+            f"--config: [imitation] scenarios = {extra!r} repeats the training scenario {args.scenario!r} "
+            "(--scenario), which the imitation flies anyway; list only the others"
+        )
     args.saved = None
     from swarm_env.errors import SwarmEnvError
 
@@ -283,6 +289,29 @@ def task_vec_env(args, num_envs: int, overrides: dict, stagger_resets: bool = Fa
         split=split,
         **overrides,
     )
+
+
+def imitation_vec_envs(args, im: dict, overrides: dict) -> list:
+    """The envs DAgger flies (``baselines.imitation``), on the train split, staggered: ``im["num_envs"]`` swarms of
+    the training scenario, then each scenario of ``im["scenarios"]`` on as many follower slots (``num_envs x
+    followers`` of the training scenario, at least one swarm), with the config's ``[env]`` overrides."""
+    import swarm_env
+
+    venvs = [task_vec_env(args, im["num_envs"], overrides, stagger_resets=True, split=TRAIN_SPLIT)]
+    slots = im["num_envs"] * venvs[0].num_followers
+    for name in im.get("scenarios", []):  # a run saved before the key existed flew its training scenario alone
+        followers = swarm_scenario(name, overrides).num_followers
+        venvs.append(
+            swarm_env.vec_env(
+                name,
+                num_envs=max(1, round(slots / followers)),
+                action_mode=args.action_mode,
+                stagger_resets=True,
+                split=TRAIN_SPLIT,
+                **overrides,
+            )
+        )
+    return venvs
 
 
 def center_initial_action(model, algo: str, action: float) -> None:
@@ -467,9 +496,9 @@ def main(argv: list[str] | None = None) -> Path:
         from .imitation import anchor_callback, dagger
 
         im = cfg["imitation"]
-        venv = task_vec_env(args, im["num_envs"], cfg["env"], stagger_resets=True, split=TRAIN_SPLIT)
+        venvs = imitation_vec_envs(args, im, cfg["env"])
         log = (lambda *a: None) if args.no_progress else print
-        imitation, data = dagger(model, train, venv, im, input_spec(cfg), args.seed, log=log)
+        imitation, data = dagger(model, train, venvs, im, input_spec(cfg), args.seed, log=log)
         anchor = anchor_callback(model, train, data, im)
     command = " ".join([sys.executable, "-m", "baselines.train", *(argv if argv is not None else sys.argv[1:])])
     if args.saved is None:

@@ -140,6 +140,7 @@ SECTIONS = {
         "beta": UNIT,
         "critic_rollouts": NONNEG_INT,
         "anchor_steps": NONNEG_INT,
+        "scenarios": ("scenarios",),
     },
 }
 """The other tables and their keys (``[env]`` is checked by ``swarm_env.make_scenario``)."""
@@ -207,6 +208,13 @@ def _check(where: str, value, kind: tuple) -> None:
         from agents.classical import CLASSICAL_POLICIES
 
         ok, want = value in ("", *CLASSICAL_POLICIES), f'"" (no imitation) or one of {sorted(CLASSICAL_POLICIES)}'
+    elif tag == "scenarios":
+        from swarm_env.scenarios import scenarios
+
+        names = scenarios()
+        ok = isinstance(value, list) and all(isinstance(x, str) and x in names for x in value)
+        ok = ok and len(set(value)) == len(value)
+        want = f"a list of distinct scenario names (of {list(names)})"
     else:  # features
         from agents.features import VERSIONS
 

@@ -242,14 +242,14 @@ def test_cli_rejects_bad_arguments_before_any_compute(tmp_path):
         ("[ppo\n", "cannot read --config"),
     ],
 )
-def test_config_values_and_types_are_checked_with_the_key_named(tmp_path, toml, message):
+def test_config_values_and_types_are_checked_with_the_key_named(tmp_path, capsys, toml, message):
     from baselines.train import main
 
     cfg = tmp_path / "bad.toml"
     cfg.write_text(toml)
     with pytest.raises(SystemExit) as e:
         main(["--config", str(cfg), "--out", str(tmp_path / "o"), "--no-progress"])
-    assert e.value.code == 2
+    assert e.value.code == 2 and message in capsys.readouterr().err
     assert not (tmp_path / "o").exists()
 
 
@@ -709,6 +709,61 @@ def test_dagger_warm_start_fits_the_expert_on_the_states_the_policy_visits(tmp_p
             err[k] += float(np.mean((pol.act_array(obs) - label) ** 2))
         obs, *_ = env.step(label)
     assert err["dagger"] < 0.6 * err["plain"], err  # (a small data set; the shipped run flies, docs)
+
+
+def test_imitation_flies_its_further_scenarios_on_as_many_slots_and_refuses_bad_lists(tmp_path, capsys):
+    """``[imitation] scenarios``: each further scenario's train split on the training scenario's follower slots (a
+    16-follower swarm on fewer envs), staggered; a name that is no scenario, a repeat, or the training scenario itself
+    is refused before anything runs, naming the list."""
+    from types import SimpleNamespace
+
+    from baselines.train import imitation_vec_envs, main
+
+    args = SimpleNamespace(scenario="severe_faults", action_mode="motors", base=None)
+    im = {"num_envs": 8, "scenarios": ["large_swarm", "paper_single_fault"]}
+    venvs = imitation_vec_envs(args, im, {})
+    assert [(v.num_sim_envs, v.num_followers) for v in venvs] == [(8, 2), (1, 16), (8, 2)]
+    assert venvs[2].config.ground_followers.tolist() == [False, True]  # the Qball-X4 beside the paper's Qbot2
+    for v in venvs:
+        v.close()
+    for toml, message in (
+        ('scenarios = ["nope"]', "[imitation] scenarios must be a list of distinct scenario names"),
+        ('scenarios = ["wind", "wind"]', "[imitation] scenarios must be a list of distinct scenario names"),
+        ('scenarios = "wind"', "[imitation] scenarios must be a list of distinct scenario names"),
+        ('expert = "smo_ftc"\nscenarios = ["nominal"]', "repeats the training scenario 'nominal'"),
+    ):
+        cfg = tmp_path / "bad.toml"
+        cfg.write_text(f"[imitation]\n{toml}\n")
+        with pytest.raises(SystemExit) as e:
+            main(["--scenario", "nominal", "--config", str(cfg), "--out", str(tmp_path / "o"), "--no-progress"])
+        assert e.value.code == 2 and message in capsys.readouterr().err, toml
+        assert not (tmp_path / "o").exists()
+
+
+def test_dagger_on_a_mixed_formation_imitates_the_quadrotor_only():
+    """A further scenario with the paper's Qbot2 (``baselines.imitation._Stream``): the ground robot flies the
+    expert's wheel commands even where the network flies, and gives no sample; the Qball-X4's samples are the
+    expert's labels of the states it visits."""
+    from agents.inputs import InputSpec
+    from baselines.imitation import _Stream
+
+    venv = swarm_env.vec_env("paper_single_fault", num_envs=3, split="train")
+    im = {"expert": "smo_ftc", "expert_integrators": False}
+    st = _Stream(venv, im, InputSpec.of({"version": "v3", "observer": False, "history": 0}), seed=0, k=1)
+    flown, labels = [], []
+    step, act = venv.step, st.expert.act_array
+    venv.step = lambda action: (flown.append(action.copy()), step(action))[1]
+    st.expert.act_array = lambda obs, truth=None: (labels.append(act(obs, truth=truth)), labels[-1])[1]
+    X, Y = [], []
+    for _ in range(40):  # the network (all zeros: half thrust) flies the quadrotors from the start (beta = 0)
+        st.step(1, 0.0, lambda f: np.zeros((len(f), 4), np.float32), X, Y)
+    ground = np.tile([False, True], 3)  # uav_0, ugv_1
+    assert all(len(x) == 3 for x in X)  # one sample per swarm: its Qball-X4
+    for action, label, y in zip(flown, labels, Y):
+        np.testing.assert_array_equal(action[~ground], 0.0)  # the quadrotors flew the network's commands
+        np.testing.assert_array_equal(action[ground], label[ground])  # the Qbot2 its expert's wheel commands
+        np.testing.assert_array_equal(y, label[~ground])  # the samples: the expert's labels of the Qball-X4
+    assert np.abs(np.array(flown)[:, ground]).max() > 0
 
 
 def test_clear_integrators_returns_only_the_integral_states_to_their_reset_value():
