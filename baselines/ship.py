@@ -29,6 +29,8 @@ from agents import run_files
 
 RUN_ARGUMENTS = ("--seed", "--out")
 """The ``baselines.train`` arguments that may differ between training seeds of one recipe."""
+DISPLAY_FLAGS = ("--no-progress",)
+"""``baselines.train`` flags that change what a run prints, not what it trains: no part of a recipe."""
 
 RECIPE_TABLES = (
     "scenario",
@@ -47,7 +49,7 @@ the inputs and the imitation: :func:`recipe`)."""
 
 def recipe(cfg: dict) -> dict:
     """What the training seeds of one recipe share, from a run's config.json ``cfg``: its command without the
-    interpreter and :data:`RUN_ARGUMENTS`, the resolved :data:`RECIPE_TABLES`, its inputs
+    interpreter, :data:`RUN_ARGUMENTS` and :data:`DISPLAY_FLAGS`, the resolved :data:`RECIPE_TABLES`, its inputs
     (:class:`agents.inputs.InputSpec`) and its ``[imitation]`` table without the run's record (a run of an older
     version, without ``expert_integrators``, imitated an expert whose integrators ran: ``True``; one without
     ``scenarios`` flew its training scenario alone: ``[]``). The same command
@@ -60,6 +62,8 @@ def recipe(cfg: dict) -> dict:
             skip = False
         elif w in RUN_ARGUMENTS:
             skip = True
+        elif w in DISPLAY_FLAGS:
+            continue
         elif not w.startswith(tuple(a + "=" for a in RUN_ARGUMENTS)):
             words.append(w)
     imitation = {k: v for k, v in (cfg.get("imitation") or {}).items() if k != "run"}

@@ -576,6 +576,23 @@ def test_ship_replica_keeps_the_other_training_seeds_of_the_shipped_recipe(runs,
     assert agents.learned.replicas("ppo_residual") == [shipped] and not dest.exists()
 
 
+def test_a_recipe_ignores_the_seed_the_folder_and_the_progress_bar_only():
+    """``baselines.ship.recipe``: two runs differing in ``--seed``, ``--out`` or ``--no-progress`` share a recipe;
+    any other argument, an ``[imitation]`` key (an older run's missing ones at what it did) makes another."""
+    from baselines.ship import recipe
+
+    def cfg(command, **imitation):
+        return {"command": f"/usr/bin/python -m baselines.train {command}", "features": {"version": "v3"},
+                "imitation": {"expert": "smo_ftc", **imitation}}  # fmt: skip
+
+    base = recipe(cfg("--scenario nominal --seed 0 --out a", expert_integrators=True, scenarios=[]))
+    assert recipe(cfg("--scenario nominal --seed 3 --out b --no-progress")) == base  # an older run's defaults
+    assert recipe(cfg("--scenario nominal --seed=3 --out=b", expert_integrators=True, scenarios=[])) == base
+    assert recipe(cfg("--scenario wind --seed 0 --out a")) != base
+    assert recipe(cfg("--scenario nominal", expert_integrators=True, scenarios=["wind"])) != base
+    assert recipe(cfg("--scenario nominal", expert_integrators=False, scenarios=[])) != base
+
+
 @pytest.mark.parametrize("name", ["ppo", "ppo_residual"])
 def test_shipped_models_load_match_the_code_and_act_on_every_face(name):
     """The models committed in agents/models: trained with this code's observation features and action mode,
