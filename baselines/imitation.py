@@ -17,7 +17,9 @@ itself visits:
 3. after each iteration the policy is fitted to all the data (``epochs`` passes of Adam, mini-batches), the
    observation statistics of the run's ``VecNormalize`` set to the data's (so the RL phase starts from them).
 
-The episodes are the training split's (``swarm_env.splits``), from envs of their own seeded with the run's seed.
+The episodes are the training split's (``swarm_env.splits``), from envs of their own seeded with the run's seed:
+the training scenario's and, with ``[imitation] scenarios``, each further scenario's on as many quadrotor slots,
+flown side by side (a mixed formation's ground robot flies the expert and gives no sample).
 A memoryless network on the observation cannot hold the expert's fault estimates (``[features] observer`` gives it
 the observer's, ``agents.inputs``).
 """

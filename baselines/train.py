@@ -293,18 +293,24 @@ def task_vec_env(args, num_envs: int, overrides: dict, stagger_resets: bool = Fa
 
 def imitation_vec_envs(args, im: dict, overrides: dict) -> list:
     """The envs DAgger flies (``baselines.imitation``), on the train split, staggered: ``im["num_envs"]`` swarms of
-    the training scenario, then each scenario of ``im["scenarios"]`` on as many follower slots (``num_envs x
-    followers`` of the training scenario, at least one swarm), with the config's ``[env]`` overrides."""
+    the training scenario, then each scenario of ``im["scenarios"]`` on as many quadrotor slots, the samples the
+    imitation records (``num_envs`` times the training scenario's quadrotor followers, at least one swarm: a
+    16-follower swarm on fewer envs, a mixed formation with one Qball-X4 on more), with the config's ``[env]``
+    overrides."""
+    import numpy as np
+
     import swarm_env
 
+    def quadrotors(config) -> int:
+        return int(config.num_followers - np.count_nonzero(config.ground_followers))
+
     venvs = [task_vec_env(args, im["num_envs"], overrides, stagger_resets=True, split=TRAIN_SPLIT)]
-    slots = im["num_envs"] * venvs[0].num_followers
+    slots = im["num_envs"] * quadrotors(venvs[0].config)
     for name in im.get("scenarios", []):  # a run saved before the key existed flew its training scenario alone
-        followers = swarm_scenario(name, overrides).num_followers
         venvs.append(
             swarm_env.vec_env(
                 name,
-                num_envs=max(1, round(slots / followers)),
+                num_envs=max(1, round(slots / quadrotors(swarm_scenario(name, overrides)))),
                 action_mode=args.action_mode,
                 stagger_resets=True,
                 split=TRAIN_SPLIT,

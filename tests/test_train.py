@@ -729,9 +729,9 @@ def test_dagger_warm_start_fits_the_expert_on_the_states_the_policy_visits(tmp_p
 
 
 def test_imitation_flies_its_further_scenarios_on_as_many_slots_and_refuses_bad_lists(tmp_path, capsys):
-    """``[imitation] scenarios``: each further scenario's train split on the training scenario's follower slots (a
-    16-follower swarm on fewer envs), staggered; a name that is no scenario, a repeat, or the training scenario itself
-    is refused before anything runs, naming the list."""
+    """``[imitation] scenarios``: each further scenario's train split on the training scenario's quadrotor slots (a
+    16-follower swarm on fewer envs, a mixed formation with one Qball-X4 on more), staggered; a name that is no
+    scenario, a repeat, or the training scenario itself is refused before anything runs, naming the list."""
     from types import SimpleNamespace
 
     from baselines.train import imitation_vec_envs, main
@@ -739,7 +739,7 @@ def test_imitation_flies_its_further_scenarios_on_as_many_slots_and_refuses_bad_
     args = SimpleNamespace(scenario="severe_faults", action_mode="motors", base=None)
     im = {"num_envs": 8, "scenarios": ["large_swarm", "paper_single_fault"]}
     venvs = imitation_vec_envs(args, im, {})
-    assert [(v.num_sim_envs, v.num_followers) for v in venvs] == [(8, 2), (1, 16), (8, 2)]
+    assert [(v.num_sim_envs, v.num_followers) for v in venvs] == [(8, 2), (1, 16), (16, 2)]  # 16 quadrotors each
     assert venvs[2].config.ground_followers.tolist() == [False, True]  # the Qball-X4 beside the paper's Qbot2
     for v in venvs:
         v.close()
