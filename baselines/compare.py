@@ -80,12 +80,10 @@ def compare(
         for name, members in groups.items():  # the seeds of one recipe: their means, a t-interval across seeds
             rows = [per[m] for m in members]
             agg = {"seeds": members, "wall_s": sum(r["wall_s"] for r in rows)}
-            # a rate stays in [0, 1] (its difference in [-1, 1]), as the bootstrap keeps it
+            # a rate stays in [0, 1] (its difference in [-1, 1]) and an RMSE [m] >= 0, as the bootstrap keeps them
             rate = {k: k.endswith("crash_rate") for k, *_ in METRICS}
-            agg["summary"] = {
-                k: across_seeds([r["summary"][k][0] for r in rows], bounds=(0.0, 1.0) if rate[k] else None)
-                for k, *_ in METRICS
-            }
+            bounds = {k: (0.0, 1.0) if rate[k] else (0.0, math.inf) if k.endswith("_m") else None for k, *_ in METRICS}
+            agg["summary"] = {k: across_seeds([r["summary"][k][0] for r in rows], bounds=bounds[k]) for k, *_ in METRICS}
             if reference in per:
                 agg["vs_reference"] = {
                     k: across_seeds([r["vs_reference"][k][0] for r in rows], bounds=(-1.0, 1.0) if rate[k] else None)

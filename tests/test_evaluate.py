@@ -366,6 +366,23 @@ def test_across_seeds_is_the_student_t_interval_of_the_seeds_means():
     assert math.isnan(stats.across_seeds([])[0])
 
 
+def test_compare_reports_a_recipe_across_its_seeds_within_each_metrics_range():
+    """``baselines.compare`` with ``name=RUN_A,RUN_B,RUN_C``: each seed's row, and the recipe's row, the Student-t
+    interval across the seeds' means, clipped where the metric ends (a rate to [0, 1], an RMSE to >= 0)."""
+    from agents.learned import replicas
+    from baselines.compare import compare
+
+    runs = ",".join(str(p) for p in replicas("ppo"))
+    res = compare(["smo_ftc", f"ppo={runs}"], ["nominal"], 3, 0, "smo_ftc")["scenarios"]["nominal"]
+    members = res["ppo"]["seeds"]
+    assert members == ["ppo[0]", "ppo[1]", "ppo[2]"]
+    for key, bounds in (("crash_rate", (0.0, 1.0)), ("formation_rmse_m", (0.0, math.inf)), ("return", None)):
+        means = [res[m]["summary"][key][0] for m in members]
+        assert res["ppo"]["summary"][key] == stats.across_seeds(means, bounds=bounds), key
+    assert res["ppo"]["summary"]["formation_rmse_m"][1] >= 0.0
+    assert stats.across_seeds([0.01, 0.02, 0.09])[1] < 0.0  # unclipped, that spread's interval would go below 0
+
+
 def test_moved_names_still_work_and_warn():
     from baselines import metrics, plan
 
