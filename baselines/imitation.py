@@ -54,7 +54,7 @@ FROZEN_COUNT = 1e12
 def dagger(model, train_env, venvs, im: dict, spec, seed: int, log=print) -> dict:
     """Fit ``model``'s policy (SB3 PPO, motors mode) to the expert ``im["expert"]`` (an ``agents`` policy name) by
     DAgger on ``venvs``: ``swarm_env.vec_env`` s on the training split, staggered (closed here), the training
-    scenario's first and then one per scenario of ``im["scenarios"]`` (one ``venv`` alone is the training scenario's).
+    scenario's first and then one per scenario of ``im["scenarios"]``.
     ``im`` is the ``[imitation]`` table, ``spec`` the run's inputs (:class:`agents.inputs.InputSpec`);
     ``train_env`` is the run's ``VecNormalize`` (its observation statistics are set to the data's). Every env flies
     the same iterations side by side; a ground robot's slots (a mixed formation's Qbot2) fly the expert throughout
@@ -62,8 +62,6 @@ def dagger(model, train_env, venvs, im: dict, spec, seed: int, log=print) -> dic
     ``config.json`` (samples, environment steps, seconds, the losses) and the data."""
     import torch
 
-    if not isinstance(venvs, (list, tuple)):
-        venvs = [venvs]
     policy = model.policy
     device = policy.device
     norm = train_env.obs_rms
@@ -184,9 +182,8 @@ class _Stream:
         self.obs = venv.reset()
         self.expert.reset(seed=seed)
         self.rng = np.random.default_rng([seed, 0xDA66E5] if k == 0 else [seed, 0xDA66E5, k])
-        ground = np.asarray(venv.config.ground_followers, dtype=bool)
-        self.ground = np.tile(ground, venv.num_sim_envs)  # slot e N + n is follower n of env e
-        self.mixed = bool(ground.any())
+        # slot e N + n is follower n of env e; all False but in a mixed formation
+        self.ground = np.tile(np.asarray(venv.config.ground_followers, dtype=bool), venv.num_sim_envs)
 
     def step(self, it: int, beta: float, learner, X: list, Y: list) -> int:
         """One control step: label every slot, record the quadrotors' samples, fly; returns the agent-steps."""
@@ -196,15 +193,13 @@ class _Stream:
         if not self.im["expert_integrators"]:
             expert.clear_integrators()  # a Markov expert: no windup where the network flies
         f = self.inputs(obs)
-        keep = active & ~self.ground if self.mixed else active
+        keep = active & ~self.ground
         X.append(f[keep])
         Y.append(label[keep])
         if it == 0:
             action = label
         else:
-            use = np.repeat(self.rng.random(venv.num_sim_envs) < beta, self.N)
-            if self.mixed:
-                use |= self.ground
+            use = np.repeat(self.rng.random(venv.num_sim_envs) < beta, self.N) | self.ground
             action = np.where(use[:, None], label, np.clip(learner(f), -1.0, 1.0)).astype(np.float32)
         self.obs, _, _, _ = venv.step(action)
         started = np.flatnonzero(venv.episode_starts)  # envs that auto-reset: a new episode for the expert

@@ -269,20 +269,24 @@ def _policy_names() -> list[str]:
     return [n for n in agents.CLASSICAL if not agents.POLICIES[n].privileged]
 
 
-def task_vec_env(args, num_envs: int, overrides: dict, stagger_resets: bool = False, split: str | None = None):
+def task_vec_env(
+    args, num_envs: int, overrides: dict, stagger_resets: bool = False, split: str | None = None, scenario=None
+):
     """``swarm_env.vec_env`` of the run (``agents.residual_vec_env`` over ``--base`` in residual mode), with the
     config's ``[env]`` overrides of the scenario; ``stagger_resets`` (the config's ``[vec]``, training only) spreads
     the envs' episodes over the route (``swarm_env.SwarmVecEnv``); ``split``: the episodes an int seed selects
-    (``swarm_env.splits``; the training envs: ``"train"``)."""
+    (``swarm_env.splits``; the training envs: ``"train"``); ``scenario``: another scenario than ``--scenario``
+    (the imitation's further ones)."""
     import agents
     import swarm_env
 
+    scenario = args.scenario if scenario is None else scenario
     if args.action_mode == "residual":
         return agents.residual_vec_env(
-            args.scenario, num_envs=num_envs, base=args.base, stagger_resets=stagger_resets, split=split, **overrides
+            scenario, num_envs=num_envs, base=args.base, stagger_resets=stagger_resets, split=split, **overrides
         )
     return swarm_env.vec_env(
-        args.scenario,
+        scenario,
         num_envs=num_envs,
         action_mode=args.action_mode,
         stagger_resets=stagger_resets,
@@ -299,24 +303,14 @@ def imitation_vec_envs(args, im: dict, overrides: dict) -> list:
     overrides."""
     import numpy as np
 
-    import swarm_env
-
     def quadrotors(config) -> int:
         return int(config.num_followers - np.count_nonzero(config.ground_followers))
 
     venvs = [task_vec_env(args, im["num_envs"], overrides, stagger_resets=True, split=TRAIN_SPLIT)]
     slots = im["num_envs"] * quadrotors(venvs[0].config)
     for name in im.get("scenarios", []):  # a run saved before the key existed flew its training scenario alone
-        venvs.append(
-            swarm_env.vec_env(
-                name,
-                num_envs=max(1, round(slots / quadrotors(swarm_scenario(name, overrides)))),
-                action_mode=args.action_mode,
-                stagger_resets=True,
-                split=TRAIN_SPLIT,
-                **overrides,
-            )
-        )
+        envs = max(1, round(slots / quadrotors(swarm_scenario(name, overrides))))
+        venvs.append(task_vec_env(args, envs, overrides, stagger_resets=True, split=TRAIN_SPLIT, scenario=name))
     return venvs
 
 
